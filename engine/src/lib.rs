@@ -1,0 +1,14 @@
+//! Mapwright's engine: everything that turns a robot log into a map.
+//!
+//! The crate does no I/O of its own beyond reading what callers pass in:
+//!
+//! - [`sensor`] — the sensor message types every other module speaks
+//!   (range scans, IMU, wheel odometry, static transforms);
+//! - [`logs`] — streaming readers for ROS 2 MCAP, ROS 1 bags and CARMEN logs,
+//!   stream selection and time ordering, and an MCAP writer for `convert`.
+//!
+//! Data flows one way: log bytes → [`logs::open`] → time-ordered
+//! [`logs::Message`]s → the SLAM pipeline.
+
+pub mod logs;
+pub mod sensor;

@@ -1,0 +1,116 @@
+//! The readers on the real logs in `../shared/data`, against the counts their
+//! SOURCE.md files give (counted there with independent tools), and
+//! conversion round trips.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::io::Cursor;
+
+use common::{open, read_all, scan_ranges};
+use mapwright_engine::logs::{self, StreamKind, mcap_writer, summary::summarize};
+
+fn counts(rel: &str) -> BTreeMap<String, u64> {
+    let mut r = open(rel);
+    let s = summarize(r.as_mut()).expect("summarizes");
+    s.streams
+        .iter()
+        .map(|st| (st.topic.clone(), st.count))
+        .collect()
+}
+
+#[test]
+fn aces_counts_and_duration() {
+    let mut r = open("aces/aces.clf.gz");
+    let s = summarize(r.as_mut()).unwrap();
+    let by: BTreeMap<_, _> = s.streams.iter().map(|st| (st.topic.as_str(), st)).collect();
+    assert_eq!(by["FLASER"].count, 7374);
+    assert_eq!(by["FLASER"].beams, Some((180, 180)));
+    assert_eq!(by["ODOM"].count, 7375);
+    assert!((s.duration_s - 1366.0).abs() < 1.0, "{}", s.duration_s);
+    // SOURCE.md: FLASER ipc timestamps 70.2899 … 1435.81.
+    assert!((by["FLASER"].start_s - 70.2899).abs() < 1e-3);
+}
+
+#[test]
+fn intel_and_mit_csail_counts() {
+    let intel = counts("intel/intel.clf.gz");
+    assert_eq!((intel["FLASER"], intel["ODOM"]), (13631, 26915));
+    let mut r = open("mit-csail/mit-csail.clf.gz");
+    let s = summarize(r.as_mut()).unwrap();
+    let flaser = s.streams.iter().find(|st| st.topic == "FLASER").unwrap();
+    assert_eq!(
+        (flaser.count, flaser.beams, flaser.with_odom_pose),
+        (1988, Some((361, 361)), 1988)
+    );
+}
+
+#[test]
+fn ros1_and_ros2_demo_hold_the_same_scans() {
+    let bag = read_all(open("ros1-ccny-laser-scan-matcher-demo/demo.bag").as_mut());
+    let mcap = read_all(open("ros2-mcap-ccny-demo/demo.mcap").as_mut());
+    let (a, b) = (scan_ranges(&bag), scan_ranges(&mcap));
+    assert_eq!(a.len(), 360);
+    assert_eq!(a[0].len(), 681);
+    assert_eq!(a, b, "identical ranges, bit for bit");
+    let ta: Vec<i64> = bag.iter().map(|m| m.time_ns).collect();
+    let tb: Vec<i64> = mcap.iter().map(|m| m.time_ns).collect();
+    assert_eq!(ta, tb);
+}
+
+#[test]
+fn husky_imu_and_odometry() {
+    let mut r = open("ros1-robot-localization-husky/test1.bag");
+    let s = summarize(r.as_mut()).unwrap();
+    let by: BTreeMap<_, _> = s.streams.iter().map(|st| (st.topic.as_str(), st)).collect();
+    assert_eq!(
+        (by["/imu/data"].count, by["/imu/data"].kind),
+        (11865, StreamKind::Imu)
+    );
+    let odom = by["/husky_velocity_controller/odom"];
+    assert_eq!((odom.count, odom.kind), (3952, StreamKind::Odometry));
+    assert_eq!(
+        (by["/fix"].count, by["/fix"].kind),
+        (989, StreamKind::Other)
+    );
+}
+
+/// Converting to MCAP in memory and reading it back keeps every scan's
+/// ranges and every scan and IMU time.
+fn round_trip(rel: &str) {
+    let mut orig_reader = open(rel);
+    let orig = read_all(orig_reader.as_mut());
+    let mut buf = Cursor::new(Vec::new());
+    mcap_writer::convert(open(rel).as_mut(), &mut buf).expect("converts");
+    let mut back_reader = logs::open(Cursor::new(buf.into_inner())).unwrap();
+    assert_eq!(back_reader.format(), logs::LogFormat::Mcap);
+    let back = read_all(back_reader.as_mut());
+    assert_eq!(scan_ranges(&orig), scan_ranges(&back), "{rel}");
+    let times = |msgs: &[logs::Message], r: &dyn logs::LogReader, k: StreamKind| {
+        msgs.iter()
+            .filter(|m| r.streams()[m.stream].kind == k)
+            .map(|m| m.time_ns)
+            .collect::<Vec<_>>()
+    };
+    for k in [StreamKind::Scan, StreamKind::Imu] {
+        let (a, b) = (
+            times(&orig, orig_reader.as_ref(), k),
+            times(&back, back_reader.as_ref(), k),
+        );
+        assert_eq!(a, b, "{rel} {k:?}");
+    }
+}
+
+#[test]
+fn conversions_round_trip() {
+    for rel in [
+        "ros1-ccny-laser-scan-matcher-demo/demo.bag",
+        "ros2-mcap-ccny-demo/demo.mcap",
+        "ros1-robot-localization-husky/test1.bag",
+        "mit-csail/mit-csail.clf.gz",
+    ] {
+        round_trip(rel);
+    }
+}
