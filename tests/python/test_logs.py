@@ -1,0 +1,179 @@
+"""Mapwright's readers and MCAP writer checked against independent
+implementations: the `mcap` / `mcap-ros2-support` packages and `rosbags`."""
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from mcap_ros2.writer import Writer as Ros2Writer
+from rosbags.highlevel import AnyReader
+
+ROSBAGS_CONVERT = str(Path(sys.executable).parent / "rosbags-convert")
+
+
+def rosbags_messages(path):
+    """Every message of a ROS 1 or ROS 2 bag, decoded by rosbags."""
+    out = []
+    with AnyReader([Path(path)]) as reader:
+        for conn, stamp, raw in reader.messages():
+            out.append((conn.topic, reader.deserialize(raw, conn.msgtype)))
+    return out
+
+
+def mcap_messages(path):
+    """Every message of an MCAP, decoded by mcap-ros2-support."""
+    out = []
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _schema, channel, message, decoded in reader.iter_decoded_messages():
+            out.append((channel.topic, message.log_time, decoded))
+    return out
+
+
+def scan_ranges(messages, topic="/scan"):
+    return [list(m[-1].ranges) for m in messages if m[0] == topic]
+
+
+def stamp_ns(header):
+    stamp = header.stamp
+    return stamp.sec * 1_000_000_000 + (stamp.nanosec if hasattr(stamp, "nanosec") else stamp.nsec)
+
+
+@pytest.mark.parametrize(
+    "rel",
+    ["ros1-ccny-laser-scan-matcher-demo/demo.bag", "ros1-robot-localization-husky/test1.bag"],
+)
+def test_converted_bag_matches_rosbags(rel, data, mapwright, tmp_path):
+    """`convert` writes what rosbags reads from the original bag."""
+    src = data / rel
+    out = tmp_path / "out.mcap"
+    mapwright("convert", src, out)
+    theirs = rosbags_messages(src)
+    ours = mcap_messages(out)
+    known = {"sensor_msgs/msg/LaserScan", "sensor_msgs/msg/Imu", "nav_msgs/msg/Odometry"}
+    with AnyReader([src]) as r:
+        topics = {c.topic for c in r.connections if c.msgtype in known}
+    for topic in topics:
+        a = [m for t, m in theirs if t == topic]
+        b = [m for t, _, m in ours if t == topic]
+        assert len(a) == len(b) > 0, topic
+        assert [stamp_ns(m.header) for m in a] == [stamp_ns(m.header) for m in b], topic
+        if hasattr(a[0], "ranges"):
+            assert [list(m.ranges) for m in a] == [list(m.ranges) for m in b]
+        if hasattr(a[0], "angular_velocity"):
+            assert [m.angular_velocity.z for m in a] == [m.angular_velocity.z for m in b]
+        if hasattr(a[0], "twist"):
+            assert [m.twist.twist.linear.x for m in a] == [m.twist.twist.linear.x for m in b]
+            assert [m.pose.pose.orientation.w for m in a] == [m.pose.pose.orientation.w for m in b]
+
+
+@pytest.mark.parametrize(
+    "args,suffix",
+    [
+        (["--dst-storage", "mcap", "--compress", "zstd", "--compress-mode", "storage"], ""),
+        (["--compress", "bz2"], ".bag"),
+        (["--compress", "lz4"], ".bag"),
+    ],
+    ids=["ros2-mcap-zstd-chunks", "ros1-bz2-chunks", "ros1-lz4-chunks"],
+)
+def test_reads_what_rosbags_writes(args, suffix, data, info, tmp_path):
+    """ROS 2 MCAP with zstd chunks and ROS 1 bags with bz2 / lz4 chunks, written
+    by rosbags from the Husky bag, give the same counts as the original."""
+    src = data / "ros1-robot-localization-husky/test1.bag"
+    dst = tmp_path / ("out" + suffix)
+    subprocess.run([ROSBAGS_CONVERT, "--src", str(src), "--dst", str(dst), *args], check=True)
+    if not suffix:
+        dst = next(dst.glob("*.mcap"))
+        with open(dst, "rb") as f:
+            chunks = {c.compression for c in make_reader(f).get_summary().chunk_indexes}
+        assert chunks == {"zstd"}
+    original = info(src)["by_topic"]
+    converted = info(dst)["by_topic"]
+    for topic in ["/imu/data", "/husky_velocity_controller/odom", "/fix"]:
+        assert converted[topic]["count"] == original[topic]["count"], topic
+        assert converted[topic]["kind"] == original[topic]["kind"]
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", ""])
+def test_reads_python_written_mcap(compression, mapwright, info, tmp_path):
+    """An MCAP written by mcap-ros2-support reads with the values it was given,
+    and survives `convert` unchanged."""
+    from mcap.writer import CompressionType
+
+    ctype = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "": CompressionType.NONE}[compression]
+    path = tmp_path / "py.mcap"
+    header = "std_msgs/Header header\n"
+    scan_def = (
+        header
+        + "float32 angle_min\nfloat32 angle_max\nfloat32 angle_increment\nfloat32 time_increment\n"
+        "float32 scan_time\nfloat32 range_min\nfloat32 range_max\nfloat32[] ranges\nfloat32[] intensities\n"
+        "================================================================================\n"
+        "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n"
+        "================================================================================\n"
+        "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"
+    )
+    expected = []
+    with open(path, "wb") as f:
+        w = Ros2Writer(f, compression=ctype, chunk_size=4096)
+        schema = w.register_msgdef("sensor_msgs/msg/LaserScan", scan_def)
+        for i in range(50):
+            ranges = [1.0 + 0.01 * i + 0.001 * k for k in range(90)]
+            ranges[7] = math.inf
+            expected.append(ranges)
+            msg = {
+                "header": {"stamp": {"sec": 100 + i // 10, "nanosec": (i % 10) * 100_000_000}, "frame_id": "laser"},
+                "angle_min": -1.5, "angle_max": 1.5, "angle_increment": 3.0 / 89, "time_increment": 0.0,
+                "scan_time": 0.1, "range_min": 0.1, "range_max": 30.0, "ranges": ranges, "intensities": [],
+            }
+            t = (100 + i * 0.1) * 1e9
+            w.write_message("/front_scan", schema, msg, log_time=int(t), publish_time=int(t))
+        w.finish()
+    got = info(path)
+    s = got["by_topic"]["/front_scan"]
+    assert (s["count"], s["beams"], s["kind"]) == (50, [90, 90], "scan")
+    assert abs(got["duration_s"] - 4.9) < 1e-9
+    out = tmp_path / "back.mcap"
+    mapwright("convert", path, out)
+    back = mcap_messages(out)
+    import struct
+
+    as_f32 = lambda v: [struct.unpack("f", struct.pack("f", x))[0] for x in v]
+    assert scan_ranges(back, "/front_scan") == [as_f32(r) for r in expected]
+
+
+def test_carmen_conversion_matches_the_text(data, mapwright, tmp_path):
+    """mit-csail's FLASER lines, parsed here with plain Python, equal the
+    converted MCAP's scans and scan odometry."""
+    import gzip
+
+    src = data / "mit-csail/mit-csail.clf.gz"
+    lines = [l.split() for l in gzip.open(src, "rt") if l.startswith("FLASER")]
+    out = tmp_path / "csail.mcap"
+    mapwright("convert", src, out)
+    msgs = mcap_messages(out)
+    scans = [m for t, _, m in msgs if t == "/scan"]
+    odom = [m for t, _, m in msgs if t == "/scan_odom"]
+    assert len(scans) == len(lines) == len(odom) == 1988
+    for fields, scan, od in zip(lines[::97], scans[::97], odom[::97]):
+        n = int(fields[1])
+        import struct
+
+        assert list(scan.ranges) == [struct.unpack("f", struct.pack("f", float(r)))[0] for r in fields[2 : 2 + n]]
+        assert abs(od.pose.pose.position.x - float(fields[2 + n + 3])) < 1e-9
+        sec, _, frac = fields[-3].partition(".")
+        assert stamp_ns(scan.header) == int(sec) * 10**9 + int(frac.ljust(9, "0"))
+    assert abs(scans[0].angle_min + math.pi / 2) < 1e-6
+    assert abs(scans[0].angle_max - math.pi / 2) < 1e-5
+
+
+def test_bad_input_is_a_clear_error(mapwright, tmp_path):
+    bad = tmp_path / "bad.bag"
+    bad.write_bytes(b"#ROSBAG V2.0\n" + b"\xff" * 64)
+    proc = mapwright("info", bad, check=False)
+    assert proc.returncode != 0
+    assert "ROS 1 bag" in proc.stderr and "byte 13" in proc.stderr, proc.stderr
+    assert "panicked" not in proc.stderr
