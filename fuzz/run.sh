@@ -15,8 +15,9 @@ mkdir -p corpus/mcap corpus/ros1_bag corpus/carmen
 for f in $data/ros2-mcap-ccny-demo/demo.mcap; do head -c 65536 "$f" > corpus/mcap/demo.head; done
 for f in $data/ros1-ccny-laser-scan-matcher-demo/demo.bag $data/ros1-robot-localization-husky/test1.bag; do
   head -c 65536 "$f" > "corpus/ros1_bag/$(basename "$(dirname "$f")").head"; done
-zcat $data/aces/aces.clf.gz | head -c 32768 > corpus/carmen/aces.head
-zcat $data/mit-csail/mit-csail.clf.gz | head -c 32768 > corpus/carmen/csail.head
+# (zcat dies of SIGPIPE when head has enough: not an error here.)
+(zcat $data/aces/aces.clf.gz || true) | head -c 32768 > corpus/carmen/aces.head
+(zcat $data/mit-csail/mit-csail.clf.gz || true) | head -c 32768 > corpus/carmen/csail.head
 for target in mcap ros1_bag carmen; do
   log=$(mktemp)
   status=ok

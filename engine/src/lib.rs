@@ -10,5 +10,12 @@
 //! Data flows one way: log bytes → [`logs::open`] → time-ordered
 //! [`logs::Message`]s → the SLAM pipeline.
 
+pub mod eval;
+pub mod fusion;
+pub mod geometry;
+pub mod graph;
+pub mod grid;
 pub mod logs;
+pub mod matching;
 pub mod sensor;
+pub mod slam;

@@ -20,6 +20,12 @@ enum Command {
     Info(commands::info::Args),
     /// Convert any supported log to a ROS 2 MCAP (CDR, zstd chunks).
     Convert(commands::convert::Args),
+    /// Run SLAM on a log: map (PGM + YAML, PNG), trajectory (TUM), summary.
+    Run(commands::run::Args),
+    /// Evaluate a trajectory against relations or a reference trajectory.
+    Eval(commands::eval::Args),
+    /// Run aces, intel and mit-csail and print one table beside Cartographer's figures.
+    Bench(commands::bench::Args),
 }
 
 fn main() -> ExitCode {
@@ -34,6 +40,9 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Info(args) => commands::info::run(args),
         Command::Convert(args) => commands::convert::run(args),
+        Command::Run(args) => commands::run::run(args),
+        Command::Eval(args) => commands::eval::run(args),
+        Command::Bench(args) => commands::bench::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,7 +1,10 @@
 //! One module per subcommand.
 
+pub mod bench;
 pub mod convert;
+pub mod eval;
 pub mod info;
+pub mod run;
 
 use std::path::Path;
 
@@ -16,4 +19,20 @@ pub fn open_log(path: &Path) -> anyhow::Result<Box<dyn LogReader>> {
     let file =
         std::fs::File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
     logs::open(file).with_context(|| format!("cannot read {}", path.display()))
+}
+
+/// Writes a file atomically: a temporary file beside it, fsync, rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    use std::io::Write;
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let mut tmp = tempfile::NamedTempFile::new_in(dir)
+        .with_context(|| format!("cannot write in {}", dir.display()))?;
+    tmp.write_all(bytes)?;
+    tmp.as_file().sync_all()?;
+    tmp.persist(path)
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
 }

@@ -1,4 +1,4 @@
-//! Sensor message types, independent of the log format they came from.
+//! Sensor messages, independent of the log format they came from.
 //!
 //! They carry what the SLAM pipeline needs and what `convert` must write back
 //! out: the fields of `sensor_msgs/LaserScan`, `sensor_msgs/Imu`,

@@ -1,0 +1,170 @@
+//! The baseline motion model: Cartographer's pose extrapolator, using the
+//! wheel odometry and the gyro when the log has them.
+//!
+//! The prediction starts from the last matched pose. With odometry covering
+//! the interval, the odometry increment is applied (this is what carries the
+//! ACES log across its 3 s scan gap); otherwise the velocity estimated from
+//! the last two matched poses is extrapolated. With an IMU, the rotation is
+//! the integrated gyro yaw rate instead.
+
+use std::collections::VecDeque;
+
+use super::{MotionModel, OdometryBuffer};
+use crate::geometry::{Rigid2, rigid, xyt};
+use crate::sensor::{Imu, Odometry, Pose2};
+
+/// Gyro samples kept, ns.
+const IMU_HISTORY_NS: i64 = 5_000_000_000;
+
+/// Cartographer's pose extrapolator with odometry and gyro.
+#[derive(Debug, Default)]
+pub struct Extrapolator {
+    /// The last two matched poses.
+    poses: VecDeque<(i64, Rigid2)>,
+    odometry: OdometryBuffer,
+    /// Gyro yaw rate samples (time, ω_z).
+    gyro: VecDeque<(i64, f64)>,
+}
+
+impl Extrapolator {
+    /// An extrapolator with no data.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Integral of the gyro yaw rate over [from, to], if the gyro covers it.
+    fn gyro_yaw(&self, from: i64, to: i64) -> Option<f64> {
+        let first = self.gyro.front()?;
+        let last = self.gyro.back()?;
+        if first.0 > from || last.0 + 500_000_000 < to {
+            return None;
+        }
+        // Piecewise-constant: each sample's rate holds until the next one.
+        let mut yaw = 0.0;
+        for (i, &(t, w)) in self.gyro.iter().enumerate() {
+            let end = self.gyro.get(i + 1).map_or(i64::MAX, |s| s.0);
+            let (a, b) = (t.max(from), end.min(to));
+            if b > a {
+                yaw += w * (b - a) as f64 * 1e-9;
+            }
+        }
+        Some(yaw)
+    }
+}
+
+impl MotionModel for Extrapolator {
+    fn add_imu(&mut self, time_ns: i64, imu: &Imu) {
+        if self.gyro.back().is_some_and(|&(t, _)| time_ns <= t)
+            || !imu.angular_velocity.z.is_finite()
+        {
+            return;
+        }
+        self.gyro.push_back((time_ns, imu.angular_velocity.z));
+        while self
+            .gyro
+            .front()
+            .is_some_and(|&(t, _)| t < time_ns - IMU_HISTORY_NS)
+        {
+            self.gyro.pop_front();
+        }
+    }
+
+    fn add_odometry(&mut self, time_ns: i64, odom: &Odometry) {
+        self.add_odometry_pose(time_ns, odom.pose2());
+    }
+
+    fn add_odometry_pose(&mut self, time_ns: i64, pose: Pose2) {
+        if pose.x.is_finite() && pose.y.is_finite() && pose.theta.is_finite() {
+            self.odometry.push(time_ns, pose.into());
+        }
+    }
+
+    fn add_pose(&mut self, time_ns: i64, pose: &Rigid2) {
+        self.poses.push_back((time_ns, *pose));
+        while self.poses.len() > 2 {
+            self.poses.pop_front();
+        }
+        self.odometry.trim_before(time_ns - 1_000_000_000);
+    }
+
+    fn predict(&mut self, time_ns: i64) -> Rigid2 {
+        let Some(&(t1, p1)) = self.poses.back() else {
+            return Rigid2::identity();
+        };
+        let delta = match self.odometry_between(t1, time_ns) {
+            Some(d) => d,
+            None => match self.poses.front() {
+                Some(&(t0, p0)) if t0 < t1 => {
+                    let (dx, dy, dt) = xyt(&(p0.inverse() * p1));
+                    let s = (time_ns - t1) as f64 / (t1 - t0) as f64;
+                    rigid(dx * s, dy * s, dt * s)
+                }
+                _ => Rigid2::identity(),
+            },
+        };
+        let (dx, dy, mut dtheta) = xyt(&delta);
+        if let Some(yaw) = self.gyro_yaw(t1, time_ns) {
+            dtheta = yaw;
+        }
+        p1 * rigid(dx, dy, dtheta)
+    }
+
+    fn odometry_between(&self, from_ns: i64, to_ns: i64) -> Option<Rigid2> {
+        let a = self.odometry.at(from_ns)?;
+        let b = self.odometry.at(to_ns)?;
+        Some(a.inverse() * b)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sensor::Vector3;
+
+    #[test]
+    fn odometry_carries_the_prediction_across_a_gap() {
+        let mut e = Extrapolator::new();
+        e.add_pose(0, &rigid(10.0, 0.0, std::f64::consts::FRAC_PI_2));
+        // Odometry frame differs from the local frame; only increments matter.
+        for i in 0..=30 {
+            let t = i64::from(i) * 100_000_000;
+            e.add_odometry_pose(
+                t,
+                Pose2 {
+                    x: 5.0 + 0.1 * f64::from(i),
+                    y: -3.0,
+                    theta: 0.0,
+                },
+            );
+        }
+        // 3 s later the robot drove 3 m forward, i.e. +y in the local frame.
+        let (x, y, t) = xyt(&e.predict(3_000_000_000));
+        assert!(
+            (x - 10.0).abs() < 1e-9
+                && (y - 3.0).abs() < 1e-9
+                && (t - std::f64::consts::FRAC_PI_2).abs() < 1e-9
+        );
+    }
+
+    #[test]
+    fn constant_velocity_without_odometry_and_gyro_rotation() {
+        let mut e = Extrapolator::new();
+        e.add_pose(0, &rigid(0.0, 0.0, 0.0));
+        e.add_pose(1_000_000_000, &rigid(1.0, 0.0, 0.1));
+        let (x, _, t) = xyt(&e.predict(2_000_000_000));
+        assert!(x > 1.9 && (t - 0.2).abs() < 1e-9);
+        for i in 0..30 {
+            let imu = Imu {
+                angular_velocity: Vector3 {
+                    x: 0.0,
+                    y: 0.0,
+                    z: -0.5,
+                },
+                ..Default::default()
+            };
+            e.add_imu(900_000_000 + i64::from(i) * 50_000_000, &imu);
+        }
+        let (_, _, t) = xyt(&e.predict(2_000_000_000));
+        assert!((t - (0.1 - 0.5)).abs() < 1e-9, "{t}");
+    }
+}

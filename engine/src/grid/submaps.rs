@@ -1,0 +1,166 @@
+//! Submaps: a scan is inserted into the two active submaps; once the newer
+//! one has `num_range_data` scans a third is started and the oldest, then at
+//! twice that, is finished. Matching is against the oldest active submap, the
+//! one with most data (Cartographer's `ActiveSubmaps2D`).
+
+use std::sync::Arc;
+
+use nalgebra::Point2;
+
+use super::ProbabilityGrid;
+use super::insert::{InserterConfig, RangeDataInserter};
+use crate::geometry::{Rigid2, rigid};
+use crate::sensor::RangeData;
+
+/// Submap parameters.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SubmapsConfig {
+    /// Scans after which a new submap is started (a submap holds twice this).
+    pub num_range_data: usize,
+    /// Cell size, metres.
+    pub resolution: f64,
+    /// Odds updates.
+    pub inserter: InserterConfig,
+}
+
+impl Default for SubmapsConfig {
+    fn default() -> Self {
+        Self {
+            num_range_data: 90,
+            resolution: 0.05,
+            inserter: InserterConfig::default(),
+        }
+    }
+}
+
+/// One submap: a probability grid in the local frame.
+#[derive(Debug, Clone)]
+pub struct Submap {
+    /// Index in the trajectory, from 0.
+    pub id: usize,
+    /// The submap's pose in the local frame: the translation of the first
+    /// scan's origin (no rotation, as in Cartographer 2D). The grid itself
+    /// is kept in local-frame coordinates.
+    pub local_pose: Rigid2,
+    /// The grid, in local-frame coordinates.
+    pub grid: ProbabilityGrid,
+    /// Scans inserted.
+    pub num_range_data: usize,
+    /// No more scans will be inserted.
+    pub finished: bool,
+}
+
+/// What an insertion did.
+#[derive(Debug, Default)]
+pub struct InsertionResult {
+    /// Ids of the submaps the scan went into.
+    pub inserted_into: Vec<usize>,
+    /// The submap finished by this insertion, cropped, if any.
+    pub finished: Option<Arc<Submap>>,
+    /// A submap started by this insertion.
+    pub started: Option<usize>,
+}
+
+/// The active submaps of one trajectory.
+#[derive(Debug)]
+pub struct ActiveSubmaps {
+    config: SubmapsConfig,
+    inserter: RangeDataInserter,
+    submaps: Vec<Submap>,
+    next_id: usize,
+}
+
+impl ActiveSubmaps {
+    /// No submaps yet.
+    pub fn new(config: SubmapsConfig) -> Self {
+        let inserter = RangeDataInserter::new(&config.inserter);
+        Self {
+            config,
+            inserter,
+            submaps: Vec::new(),
+            next_id: 0,
+        }
+    }
+
+    /// The submap to match against: the oldest active one.
+    pub fn matching_submap(&self) -> Option<&Submap> {
+        self.submaps.first()
+    }
+
+    /// The active submaps, oldest first.
+    pub fn active(&self) -> &[Submap] {
+        &self.submaps
+    }
+
+    /// Inserts range data given in the local frame.
+    pub fn insert(&mut self, data: &RangeData) -> InsertionResult {
+        let mut result = InsertionResult::default();
+        if self
+            .submaps
+            .last()
+            .is_none_or(|s| s.num_range_data >= self.config.num_range_data)
+        {
+            self.start_submap(data.origin);
+            result.started = Some(self.next_id - 1);
+        }
+        for s in &mut self.submaps {
+            self.inserter.insert(data, &mut s.grid);
+            s.num_range_data += 1;
+            result.inserted_into.push(s.id);
+        }
+        if self.submaps[0].num_range_data >= 2 * self.config.num_range_data {
+            let mut done = self.submaps.remove(0);
+            done.finished = true;
+            done.grid = done.grid.cropped(2);
+            result.finished = Some(Arc::new(done));
+        }
+        result
+    }
+
+    fn start_submap(&mut self, origin: Point2<f64>) {
+        // 100 × 100 cells to start, as Cartographer; the grid grows as needed.
+        let grid = ProbabilityGrid::new(origin, self.config.resolution, 100, 100);
+        self.submaps.push(Submap {
+            id: self.next_id,
+            local_pose: rigid(origin.x, origin.y, 0.0),
+            grid,
+            num_range_data: 0,
+            finished: false,
+        });
+        self.next_id += 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn submaps_overlap_and_finish_at_twice_num_range_data() {
+        let config = SubmapsConfig {
+            num_range_data: 3,
+            ..Default::default()
+        };
+        let mut a = ActiveSubmaps::new(config);
+        let data = RangeData {
+            origin: Point2::origin(),
+            returns: vec![Point2::new(1.0, 0.0)],
+            misses: vec![],
+        };
+        let mut finished = vec![];
+        let mut into = vec![];
+        for _ in 0..8 {
+            let r = a.insert(&data);
+            into.push(r.inserted_into.clone());
+            if let Some(f) = r.finished {
+                finished.push((f.id, f.num_range_data));
+            }
+        }
+        assert_eq!(into[0], vec![0]);
+        assert_eq!(into[3], vec![0, 1]);
+        assert_eq!(into[6], vec![1, 2]);
+        assert_eq!(finished, vec![(0, 6)]);
+        assert_eq!(a.matching_submap().map(|s| s.id), Some(1));
+    }
+}

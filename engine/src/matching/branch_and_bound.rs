@@ -1,0 +1,351 @@
+//! The fast correlative scan matcher for loop closure, eq. (3) of the paper:
+//! branch and bound over a stack of max-pooled grids (Olson's multi-resolution
+//! method as Cartographer's `FastCorrelativeScanMatcher2D` uses it).
+//!
+//! Level `d` holds, for every cell, the maximum over the 2ᵈ × 2ᵈ block of
+//! cells above and to the right of it, so the score of a candidate offset at
+//! level `d` bounds the score of every offset in its block. Scores are mean
+//! probabilities in [0.1, 0.9], stored as bytes.
+
+use nalgebra::Point2;
+
+use super::angular_step;
+use crate::geometry::{Rigid2, rigid, xyt};
+use crate::grid::{CellIndex, MAX_PROBABILITY, MIN_PROBABILITY, MapLimits, ProbabilityGrid};
+
+/// Search window and depth (Cartographer's `fast_correlative_scan_matcher`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BranchAndBoundConfig {
+    /// Half-width of the translation window, metres.
+    pub linear_search_window: f64,
+    /// Half-width of the rotation window, degrees.
+    pub angular_search_window_deg: f64,
+    /// Levels of the grid stack (2⁽ᵈᵉᵖᵗʰ⁻¹⁾ cells at the coarsest).
+    pub branch_and_bound_depth: u32,
+}
+
+impl Default for BranchAndBoundConfig {
+    fn default() -> Self {
+        Self {
+            linear_search_window: 7.0,
+            angular_search_window_deg: 30.0,
+            branch_and_bound_depth: 7,
+        }
+    }
+}
+
+fn to_byte(p: f32) -> u8 {
+    ((p - MIN_PROBABILITY) * (255.0 / (MAX_PROBABILITY - MIN_PROBABILITY)))
+        .round()
+        .clamp(0.0, 255.0) as u8
+}
+
+fn from_score(sum: u32, n: usize) -> f64 {
+    let mean = f64::from(sum) / (255.0 * n as f64);
+    f64::from(MIN_PROBABILITY) + mean * f64::from(MAX_PROBABILITY - MIN_PROBABILITY)
+}
+
+/// One level: max-pooled bytes over an extended cell range.
+#[derive(Debug, Clone)]
+struct Level {
+    /// Cell (x0, y0) of the first stored value (≤ 0: the level extends
+    /// below and left of the grid by its block width − 1).
+    x0: i32,
+    y0: i32,
+    width: i32,
+    height: i32,
+    values: Vec<u8>,
+}
+
+impl Level {
+    #[inline]
+    fn get(&self, c: CellIndex) -> u8 {
+        let (x, y) = (c.0 - self.x0, c.1 - self.y0);
+        if x < 0 || y < 0 || x >= self.width || y >= self.height {
+            0
+        } else {
+            self.values[(y * self.width + x) as usize]
+        }
+    }
+}
+
+/// The precomputed grid stack of one submap.
+#[derive(Debug, Clone)]
+pub struct PrecomputedGrids {
+    limits: MapLimits,
+    levels: Vec<Level>,
+}
+
+impl PrecomputedGrids {
+    /// Builds `depth` levels from a grid.
+    pub fn new(grid: &ProbabilityGrid, depth: u32) -> Self {
+        let limits = *grid.limits();
+        let (w, h) = (limits.width, limits.height);
+        let mut base = Level {
+            x0: 0,
+            y0: 0,
+            width: w,
+            height: h,
+            values: vec![0; (w * h) as usize],
+        };
+        for y in 0..h {
+            for x in 0..w {
+                base.values[(y * w + x) as usize] = to_byte(grid.probability_or_min((x, y)));
+            }
+        }
+        let mut levels = vec![base];
+        for d in 1..depth.max(1) {
+            let half = 1 << (d - 1);
+            let prev = &levels[d as usize - 1];
+            // M_d(c) = max of M_{d−1} at c, c+(h,0), c+(0,h), c+(h,h).
+            let (x0, y0) = (prev.x0 - half, prev.y0 - half);
+            let (lw, lh) = (prev.width + half, prev.height + half);
+            let mut values = vec![0u8; (lw * lh) as usize];
+            for y in 0..lh {
+                for x in 0..lw {
+                    let c = (x0 + x, y0 + y);
+                    let v = prev
+                        .get(c)
+                        .max(prev.get((c.0 + half, c.1)))
+                        .max(prev.get((c.0, c.1 + half)))
+                        .max(prev.get((c.0 + half, c.1 + half)));
+                    values[(y * lw + x) as usize] = v;
+                }
+            }
+            levels.push(Level {
+                x0,
+                y0,
+                width: lw,
+                height: lh,
+                values,
+            });
+        }
+        Self { limits, levels }
+    }
+
+    /// Bytes held.
+    pub fn memory_bytes(&self) -> usize {
+        self.levels.iter().map(|l| l.values.len()).sum()
+    }
+
+    fn score(&self, depth: usize, cells: &[CellIndex], offset: (i32, i32)) -> u32 {
+        let level = &self.levels[depth];
+        cells
+            .iter()
+            .map(|&(x, y)| u32::from(level.get((x + offset.0, y + offset.1))))
+            .sum()
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    angle: usize,
+    offset: (i32, i32),
+    score: u32,
+}
+
+/// A loop-closure match: pose (tracking → grid frame) and mean probability.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Match {
+    /// The best pose found.
+    pub pose: Rigid2,
+    /// Its score: mean probability of the points, 0.1 … 0.9.
+    pub score: f64,
+}
+
+/// Searches the window around `initial` for the best pose scoring at least
+/// `min_score`; `None` if there is none.
+pub fn search(
+    grids: &PrecomputedGrids,
+    initial: &Rigid2,
+    points: &[Point2<f64>],
+    min_score: f64,
+    cfg: &BranchAndBoundConfig,
+) -> Option<Match> {
+    if points.is_empty() {
+        return None;
+    }
+    let res = grids.limits.resolution;
+    let (x0, y0, t0) = xyt(initial);
+    let step = angular_step(res, points);
+    let n_angles = (cfg.angular_search_window_deg.to_radians() / step).ceil() as i32;
+    let bound = (cfg.linear_search_window / res).ceil() as i32;
+    let scans: Vec<(f64, Vec<CellIndex>)> = (-n_angles..=n_angles)
+        .map(|a| {
+            let theta = t0 + f64::from(a) * step;
+            let t = rigid(x0, y0, theta);
+            (
+                theta,
+                points
+                    .iter()
+                    .map(|p| grids.limits.cell_of(&(t * p)))
+                    .collect(),
+            )
+        })
+        .collect();
+    let top = grids.levels.len() - 1;
+    let width = 1i32 << top;
+    let mut roots = Vec::new();
+    for (angle, (_, cells)) in scans.iter().enumerate() {
+        let mut ox = -bound;
+        while ox <= bound {
+            let mut oy = -bound;
+            while oy <= bound {
+                roots.push(Candidate {
+                    angle,
+                    offset: (ox, oy),
+                    score: grids.score(top, cells, (ox, oy)),
+                });
+                oy += width;
+            }
+            ox += width;
+        }
+    }
+    let n = points.len();
+    // The integer score a candidate must beat.
+    let min_sum = ((min_score - f64::from(MIN_PROBABILITY))
+        / f64::from(MAX_PROBABILITY - MIN_PROBABILITY)
+        * 255.0
+        * n as f64)
+        .max(0.0)
+        .ceil() as u32;
+    let best = branch(grids, &scans, roots, top, bound, min_sum.saturating_sub(1))?;
+    let (theta, _) = scans[best.angle];
+    Some(Match {
+        pose: rigid(
+            x0 + res * f64::from(best.offset.0),
+            y0 + res * f64::from(best.offset.1),
+            theta,
+        ),
+        score: from_score(best.score, n),
+    })
+}
+
+/// Depth-first branch and bound; returns the best leaf scoring above `floor`.
+fn branch(
+    grids: &PrecomputedGrids,
+    scans: &[(f64, Vec<CellIndex>)],
+    mut candidates: Vec<Candidate>,
+    depth: usize,
+    bound: i32,
+    floor: u32,
+) -> Option<Candidate> {
+    // Highest score first; ties broken by angle and offset so that the
+    // result does not depend on the sort's stability.
+    candidates.sort_by(|a, b| {
+        b.score
+            .cmp(&a.score)
+            .then(a.angle.cmp(&b.angle))
+            .then(a.offset.cmp(&b.offset))
+    });
+    if depth == 0 {
+        return candidates.into_iter().next().filter(|c| c.score > floor);
+    }
+    let mut best: Option<Candidate> = None;
+    let mut floor = floor;
+    let half = 1i32 << (depth - 1);
+    for c in candidates {
+        if c.score <= floor {
+            break;
+        }
+        let mut children = Vec::with_capacity(4);
+        for (dx, dy) in [(0, 0), (half, 0), (0, half), (half, half)] {
+            let offset = (c.offset.0 + dx, c.offset.1 + dy);
+            if offset.0 > bound || offset.1 > bound {
+                continue;
+            }
+            let score = grids.score(depth - 1, &scans[c.angle].1, offset);
+            children.push(Candidate {
+                angle: c.angle,
+                offset,
+                score,
+            });
+        }
+        if let Some(found) = branch(grids, scans, children, depth - 1, bound, floor) {
+            floor = found.score;
+            best = Some(found);
+        }
+    }
+    best
+}
+
+/// Exhaustive search over the same candidates (level 0 everywhere), for
+/// testing the branch and bound.
+pub fn exhaustive_search(
+    grids: &PrecomputedGrids,
+    initial: &Rigid2,
+    points: &[Point2<f64>],
+    cfg: &BranchAndBoundConfig,
+) -> Match {
+    let res = grids.limits.resolution;
+    let (x0, y0, t0) = xyt(initial);
+    let step = angular_step(res, points);
+    let n_angles = (cfg.angular_search_window_deg.to_radians() / step).ceil() as i32;
+    let bound = (cfg.linear_search_window / res).ceil() as i32;
+    let mut best = Match {
+        pose: *initial,
+        score: f64::NEG_INFINITY,
+    };
+    for a in -n_angles..=n_angles {
+        let theta = t0 + f64::from(a) * step;
+        let t = rigid(x0, y0, theta);
+        let cells: Vec<CellIndex> = points
+            .iter()
+            .map(|p| grids.limits.cell_of(&(t * p)))
+            .collect();
+        for ox in -bound..=bound {
+            for oy in -bound..=bound {
+                let s = from_score(grids.score(0, &cells, (ox, oy)), points.len());
+                if s > best.score {
+                    best = Match {
+                        pose: rigid(x0 + res * f64::from(ox), y0 + res * f64::from(oy), theta),
+                        score: s,
+                    };
+                }
+            }
+        }
+    }
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::matching::least_squares::tests::{room_grid, room_points};
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(24))]
+        #[test]
+        fn branch_and_bound_finds_the_exhaustive_optimum(
+            x in -0.3..0.3f64, y in -0.3..0.3f64, t in -0.15..0.15f64, depth in 1u32..5,
+        ) {
+            let grid = room_grid();
+            let grids = PrecomputedGrids::new(&grid, depth);
+            let truth = rigid(x, y, t);
+            let pts: Vec<Point2<f64>> = room_points().iter().step_by(3).map(|p| truth.inverse() * p).collect();
+            let cfg = BranchAndBoundConfig { linear_search_window: 0.4, angular_search_window_deg: 10.0, branch_and_bound_depth: depth };
+            let start = rigid(0.0, 0.0, 0.0);
+            let exhaustive = exhaustive_search(&grids, &start, &pts, &cfg);
+            let bnb = search(&grids, &start, &pts, 0.0, &cfg).expect("a match above 0");
+            prop_assert!((bnb.score - exhaustive.score).abs() < 1e-12, "{} vs {}", bnb.score, exhaustive.score);
+        }
+    }
+
+    #[test]
+    fn min_score_rejects() {
+        let grid = room_grid();
+        let grids = PrecomputedGrids::new(&grid, 4);
+        let pts: Vec<Point2<f64>> = room_points()
+            .iter()
+            .map(|p| Point2::new(p.x + 30.0, p.y))
+            .collect();
+        let cfg = BranchAndBoundConfig {
+            linear_search_window: 0.5,
+            angular_search_window_deg: 5.0,
+            branch_and_bound_depth: 4,
+        };
+        assert!(search(&grids, &rigid(0.0, 0.0, 0.0), &pts, 0.55, &cfg).is_none());
+    }
+}

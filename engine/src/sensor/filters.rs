@@ -1,0 +1,217 @@
+//! The range filter, the voxel filter and Cartographer's adaptive voxel
+//! filter.
+
+use std::collections::HashSet;
+
+use nalgebra::Point2;
+
+use super::{LaserScan, RangeData};
+use crate::geometry::Rigid2;
+
+/// Range filter parameters (Cartographer's `trajectory_builder_2d`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RangeFilterConfig {
+    /// Returns closer than this are dropped, metres.
+    pub min_range: f64,
+    /// Returns farther than this become misses, metres.
+    pub max_range: f64,
+    /// Length of the free-space ray cast for a no-return beam, metres.
+    pub missing_data_ray_length: f64,
+}
+
+impl Default for RangeFilterConfig {
+    fn default() -> Self {
+        Self {
+            min_range: 0.0,
+            max_range: 30.0,
+            missing_data_ray_length: 5.0,
+        }
+    }
+}
+
+/// What the range filter did to one scan.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct RangeFilterStats {
+    /// Beams kept as returns.
+    pub returns: usize,
+    /// Beams turned into misses (no return, or beyond `max_range`).
+    pub misses: usize,
+    /// Beams dropped (NaN, negative, below `min_range`).
+    pub dropped: usize,
+}
+
+/// Turns a scan into range data in the tracking frame.
+///
+/// `sensor_to_tracking` places the sensor (laser → base). Readings at or
+/// beyond the scan's own `range_max`, and +∞, are no-returns.
+pub fn range_filter(
+    scan: &LaserScan,
+    sensor_to_tracking: &Rigid2,
+    config: &RangeFilterConfig,
+) -> (RangeData, RangeFilterStats) {
+    let mut data = RangeData {
+        origin: sensor_to_tracking * Point2::origin(),
+        ..Default::default()
+    };
+    let mut stats = RangeFilterStats::default();
+    let no_return_at = if scan.range_max > 0.0 {
+        f64::from(scan.range_max)
+    } else {
+        f64::INFINITY
+    };
+    for (i, &r) in scan.ranges.iter().enumerate() {
+        let r = f64::from(r);
+        let angle = f64::from(scan.angle_min) + i as f64 * f64::from(scan.angle_increment);
+        let (s, c) = angle.sin_cos();
+        if r.is_nan() || r < config.min_range.max(0.0) || r < f64::from(scan.range_min) {
+            stats.dropped += 1;
+        } else if r >= no_return_at || r > config.max_range {
+            let l = config.missing_data_ray_length;
+            data.misses
+                .push(sensor_to_tracking * Point2::new(c * l, s * l));
+            stats.misses += 1;
+        } else {
+            data.returns
+                .push(sensor_to_tracking * Point2::new(c * r, s * r));
+            stats.returns += 1;
+        }
+    }
+    (data, stats)
+}
+
+/// Keeps the first point of every `size`-sided voxel, in input order.
+///
+/// ```
+/// use mapwright_engine::sensor::filters::voxel_filter;
+/// use nalgebra::Point2;
+/// let pts = [Point2::new(0.01, 0.01), Point2::new(0.02, 0.03), Point2::new(0.2, 0.0)];
+/// assert_eq!(voxel_filter(&pts, 0.05), vec![pts[0], pts[2]]);
+/// ```
+pub fn voxel_filter(points: &[Point2<f64>], size: f64) -> Vec<Point2<f64>> {
+    let mut seen = HashSet::with_capacity(points.len());
+    points
+        .iter()
+        .filter(|p| seen.insert(voxel_key(p, size)))
+        .copied()
+        .collect()
+}
+
+/// The voxel of a point.
+pub fn voxel_key(p: &Point2<f64>, size: f64) -> (i64, i64) {
+    ((p.x / size).floor() as i64, (p.y / size).floor() as i64)
+}
+
+/// Cartographer's adaptive voxel filter parameters.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AdaptiveVoxelConfig {
+    /// Largest voxel edge tried, metres.
+    pub max_length: f64,
+    /// Fewest points wanted.
+    pub min_num_points: usize,
+    /// Points farther than this from the origin are dropped first, metres.
+    pub max_range: f64,
+}
+
+impl Default for AdaptiveVoxelConfig {
+    fn default() -> Self {
+        Self {
+            max_length: 0.5,
+            min_num_points: 200,
+            max_range: 50.0,
+        }
+    }
+}
+
+impl AdaptiveVoxelConfig {
+    /// Cartographer's loop-closure variant (max_length 0.9, 100 points).
+    pub fn loop_closure() -> Self {
+        Self {
+            max_length: 0.9,
+            min_num_points: 100,
+            max_range: 50.0,
+        }
+    }
+}
+
+/// The coarsest voxel filter that still leaves `min_num_points` points
+/// (binary search to within 10 % of the edge length), as Cartographer does.
+pub fn adaptive_voxel_filter(
+    points: &[Point2<f64>],
+    config: &AdaptiveVoxelConfig,
+) -> Vec<Point2<f64>> {
+    let max_r2 = config.max_range * config.max_range;
+    let points: Vec<Point2<f64>> = points
+        .iter()
+        .filter(|p| p.coords.norm_squared() <= max_r2)
+        .copied()
+        .collect();
+    if points.len() <= config.min_num_points {
+        return points;
+    }
+    let mut result = voxel_filter(&points, config.max_length);
+    if result.len() >= config.min_num_points {
+        return result;
+    }
+    let mut high = config.max_length;
+    while high > 1e-2 * config.max_length {
+        let mut low = high / 2.0;
+        result = voxel_filter(&points, low);
+        if result.len() >= config.min_num_points {
+            while (high - low) / low > 1e-1 {
+                let mid = (low + high) / 2.0;
+                let candidate = voxel_filter(&points, mid);
+                if candidate.len() >= config.min_num_points {
+                    low = mid;
+                    result = candidate;
+                } else {
+                    high = mid;
+                }
+            }
+            return result;
+        }
+        high /= 2.0;
+    }
+    result
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::rigid;
+
+    #[test]
+    fn range_filter_sorts_beams() {
+        let scan = LaserScan {
+            angle_min: 0.0,
+            angle_increment: std::f32::consts::FRAC_PI_2,
+            range_max: 20.0,
+            ranges: vec![1.0, f32::NAN, 20.0, f32::INFINITY, 35.0, -1.0],
+            ..Default::default()
+        };
+        let (d, s) = range_filter(&scan, &rigid(0.5, 0.0, 0.0), &RangeFilterConfig::default());
+        assert_eq!((s.returns, s.misses, s.dropped), (1, 3, 2));
+        assert!((d.returns[0] - Point2::new(1.5, 0.0)).norm() < 1e-9);
+        assert!((d.origin - Point2::new(0.5, 0.0)).norm() < 1e-12);
+        // The 20 m reading at 180° is a no-return: a 5 m free ray.
+        assert!((d.misses[0] - Point2::new(-4.5, 0.0)).norm() < 1e-6);
+    }
+
+    #[test]
+    fn adaptive_filter_keeps_at_least_min_points() {
+        let pts: Vec<Point2<f64>> = (0..2000)
+            .map(|i| Point2::new((i % 50) as f64 * 0.02, (i / 50) as f64 * 0.02))
+            .collect();
+        let cfg = AdaptiveVoxelConfig {
+            max_length: 0.5,
+            min_num_points: 200,
+            max_range: 50.0,
+        };
+        let out = adaptive_voxel_filter(&pts, &cfg);
+        assert!(out.len() >= 200 && out.len() < 2000, "{}", out.len());
+        // A coarser edge (+10 %) would give fewer than 200.
+        let few = adaptive_voxel_filter(&pts[..150], &cfg);
+        assert_eq!(few.len(), 150);
+    }
+}

@@ -1,0 +1,167 @@
+//! The engine's configuration: one typed struct per component, defaults
+//! from Cartographer's `trajectory_builder_2d.lua` and `pose_graph.lua`,
+//! any field overridable from a TOML file.
+
+use crate::graph::pose_graph::PoseGraphConfig;
+use crate::grid::submaps::SubmapsConfig;
+use crate::logs::select::SelectOptions;
+use crate::matching::correlative::CorrelativeConfig;
+use crate::matching::least_squares::LeastSquaresConfig;
+use crate::sensor::filters::{AdaptiveVoxelConfig, RangeFilterConfig};
+
+/// Which pipeline variant runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    /// Cartographer 2D as published.
+    #[default]
+    Baseline,
+}
+
+impl std::str::FromStr for Mode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "baseline" => Ok(Self::Baseline),
+            other => Err(format!("unknown mode '{other}' (modes: baseline)")),
+        }
+    }
+}
+
+/// Cartographer's motion filter: a scan becomes a node only after the robot
+/// moved or turned enough, or enough time passed.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MotionFilterConfig {
+    /// Seconds.
+    pub max_time_seconds: f64,
+    /// Metres.
+    pub max_distance_meters: f64,
+    /// Degrees.
+    pub max_angle_degrees: f64,
+}
+
+impl Default for MotionFilterConfig {
+    fn default() -> Self {
+        Self {
+            max_time_seconds: 5.0,
+            max_distance_meters: 0.2,
+            max_angle_degrees: 1.0,
+        }
+    }
+}
+
+/// Local SLAM parameters.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LocalSlamConfig {
+    /// Range limits.
+    pub range_filter: RangeFilterConfig,
+    /// Voxel filter edge for the inserted scan, metres.
+    pub voxel_filter_size: f64,
+    /// The adaptive voxel filter for matching.
+    pub adaptive_voxel_filter: AdaptiveVoxelConfig,
+    /// The adaptive voxel filter for the loop-closure point cloud.
+    pub loop_closure_adaptive_voxel_filter: AdaptiveVoxelConfig,
+    /// The real-time correlative search.
+    pub real_time_correlative: CorrelativeConfig,
+    /// The least-squares matcher.
+    pub least_squares: LeastSquaresConfig,
+    /// The motion filter.
+    pub motion_filter: MotionFilterConfig,
+    /// Submaps.
+    pub submaps: SubmapsConfig,
+}
+
+impl Default for LocalSlamConfig {
+    fn default() -> Self {
+        Self {
+            range_filter: RangeFilterConfig::default(),
+            voxel_filter_size: 0.025,
+            adaptive_voxel_filter: AdaptiveVoxelConfig::default(),
+            loop_closure_adaptive_voxel_filter: AdaptiveVoxelConfig::loop_closure(),
+            real_time_correlative: CorrelativeConfig::default(),
+            least_squares: LeastSquaresConfig::default(),
+            motion_filter: MotionFilterConfig::default(),
+            submaps: SubmapsConfig::default(),
+        }
+    }
+}
+
+/// Everything the engine is configured by.
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SlamConfig {
+    /// The pipeline variant.
+    pub mode: Mode,
+    /// Stream selection and reordering.
+    pub input: SelectOptions,
+    /// Local SLAM.
+    pub local: LocalSlamConfig,
+    /// Global SLAM.
+    pub pose_graph: PoseGraphConfig,
+}
+
+impl SlamConfig {
+    /// Parses a TOML override on top of the defaults.
+    ///
+    /// ```
+    /// use mapwright_engine::slam::SlamConfig;
+    /// let c = SlamConfig::from_toml("[local.submaps]\nnum_range_data = 60\n").unwrap();
+    /// assert_eq!(c.local.submaps.num_range_data, 60);
+    /// assert_eq!(c.local.voxel_filter_size, 0.025);
+    /// assert!(SlamConfig::from_toml("[local]\nbogus = 1\n").is_err());
+    /// ```
+    pub fn from_toml(text: &str) -> Result<Self, String> {
+        let config: Self = toml::from_str(text).map_err(|e| e.to_string())?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// The effective configuration as TOML.
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).unwrap_or_default()
+    }
+
+    /// Rejects values that would make the pipeline misbehave.
+    pub fn validate(&self) -> Result<(), String> {
+        let l = &self.local;
+        let positive = [
+            ("local.voxel_filter_size", l.voxel_filter_size),
+            ("local.submaps.resolution", l.submaps.resolution),
+            ("local.range_filter.max_range", l.range_filter.max_range),
+            (
+                "local.adaptive_voxel_filter.max_length",
+                l.adaptive_voxel_filter.max_length,
+            ),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{name} must be a positive number, is {v}"));
+            }
+        }
+        if l.submaps.resolution < 0.005 {
+            return Err("local.submaps.resolution below 5 mm would need absurd memory".into());
+        }
+        if l.submaps.num_range_data == 0 {
+            return Err("local.submaps.num_range_data must be at least 1".into());
+        }
+        let ins = &l.submaps.inserter;
+        if !(0.5..1.0).contains(&ins.hit_probability)
+            || !(0.0..=0.5).contains(&ins.miss_probability)
+        {
+            return Err(
+                "hit_probability must be in [0.5, 1) and miss_probability in (0, 0.5]".into(),
+            );
+        }
+        let depth = self
+            .pose_graph
+            .constraint_builder
+            .fast_correlative
+            .branch_and_bound_depth;
+        if !(1..=12).contains(&depth) {
+            return Err(format!("branch_and_bound_depth must be 1..=12, is {depth}"));
+        }
+        Ok(())
+    }
+}

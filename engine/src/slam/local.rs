@@ -1,0 +1,206 @@
+//! Local SLAM: a scan in, a matched pose out, and — when the robot moved
+//! enough — a node inserted into the active submaps.
+//!
+//! range filter → motion prediction → voxel filter → adaptive voxel filter →
+//! real-time correlative search → least-squares match → motion filter →
+//! submap insertion (Cartographer's `LocalTrajectoryBuilder2D`).
+
+use std::sync::Arc;
+
+use nalgebra::Point2;
+
+use super::config::{LocalSlamConfig, MotionFilterConfig};
+use crate::fusion::MotionModel;
+use crate::geometry::{Rigid2, normalize_angle};
+use crate::grid::submaps::{ActiveSubmaps, Submap};
+use crate::matching::{correlative, least_squares};
+use crate::sensor::filters::{adaptive_voxel_filter, range_filter, voxel_filter};
+use crate::sensor::{LaserScan, RangeData};
+
+/// A scan that became a node.
+#[derive(Debug, Clone)]
+pub struct Insertion {
+    /// Points for loop closure, tracking frame.
+    pub node_points: Arc<Vec<Point2<f64>>>,
+    /// Submaps inserted into: (id, local pose).
+    pub inserted_into: Vec<(usize, Rigid2)>,
+    /// A submap finished by this insertion.
+    pub finished: Option<Arc<Submap>>,
+}
+
+/// The outcome of one scan.
+#[derive(Debug, Clone)]
+pub struct ScanResult {
+    /// Scan time.
+    pub time_ns: i64,
+    /// Matched pose, local frame.
+    pub local_pose: Rigid2,
+    /// Mean probability of the matched points (0 with no submap yet).
+    pub score: f64,
+    /// Points used for matching.
+    pub points: usize,
+    /// Set when the scan became a node.
+    pub insertion: Option<Insertion>,
+}
+
+/// Why a scan was not used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Skipped {
+    /// No beam survived the range filter.
+    NoReturns,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct MotionFilter {
+    cfg_time_ns: i64,
+    max_distance: f64,
+    max_angle: f64,
+    last: Option<(i64, Rigid2)>,
+}
+
+impl MotionFilter {
+    fn new(cfg: &MotionFilterConfig) -> Self {
+        Self {
+            cfg_time_ns: (cfg.max_time_seconds * 1e9) as i64,
+            max_distance: cfg.max_distance_meters,
+            max_angle: cfg.max_angle_degrees.to_radians(),
+            last: None,
+        }
+    }
+
+    /// True if the pose is too close to the last inserted one (drop it).
+    fn is_similar(&mut self, time_ns: i64, pose: &Rigid2) -> bool {
+        if let Some((t, last)) = self.last {
+            let d = last.inverse() * pose;
+            if time_ns - t <= self.cfg_time_ns
+                && d.translation.vector.norm() <= self.max_distance
+                && normalize_angle(d.rotation.angle()).abs() <= self.max_angle
+            {
+                return true;
+            }
+        }
+        self.last = Some((time_ns, *pose));
+        false
+    }
+}
+
+/// Local SLAM for one trajectory.
+pub struct LocalSlam {
+    cfg: LocalSlamConfig,
+    submaps: ActiveSubmaps,
+    motion: Box<dyn MotionModel>,
+    motion_filter: MotionFilter,
+}
+
+impl LocalSlam {
+    /// Local SLAM with a motion model.
+    pub fn new(cfg: LocalSlamConfig, motion: Box<dyn MotionModel>) -> Self {
+        let submaps = ActiveSubmaps::new(cfg.submaps.clone());
+        let motion_filter = MotionFilter::new(&cfg.motion_filter);
+        Self {
+            cfg,
+            submaps,
+            motion,
+            motion_filter,
+        }
+    }
+
+    /// The motion model, to feed IMU and odometry.
+    pub fn motion(&mut self) -> &mut dyn MotionModel {
+        self.motion.as_mut()
+    }
+
+    /// The active submaps.
+    pub fn submaps(&self) -> &ActiveSubmaps {
+        &self.submaps
+    }
+
+    /// Processes one scan.
+    pub fn add_scan(
+        &mut self,
+        time_ns: i64,
+        scan: &LaserScan,
+        sensor_to_tracking: &Rigid2,
+    ) -> Result<ScanResult, Skipped> {
+        let (data, _stats) = range_filter(scan, sensor_to_tracking, &self.cfg.range_filter);
+        if data.returns.is_empty() {
+            return Err(Skipped::NoReturns);
+        }
+        let prediction = self.motion.predict(time_ns);
+        let returns = voxel_filter(&data.returns, self.cfg.voxel_filter_size);
+        let misses = voxel_filter(&data.misses, self.cfg.voxel_filter_size);
+        let matching_points = adaptive_voxel_filter(&returns, &self.cfg.adaptive_voxel_filter);
+        let (local_pose, score) = match self.submaps.matching_submap() {
+            None => (prediction, 0.0),
+            Some(submap) => {
+                let grid = &submap.grid;
+                let initial = if self.cfg.real_time_correlative.enabled {
+                    correlative::search(
+                        grid,
+                        &prediction,
+                        &matching_points,
+                        &self.cfg.real_time_correlative,
+                    )
+                    .0
+                } else {
+                    prediction
+                };
+                let r = least_squares::match_scan(
+                    grid,
+                    &prediction,
+                    &initial,
+                    &matching_points,
+                    None,
+                    &self.cfg.least_squares,
+                );
+                (r.pose, r.mean_probability)
+            }
+        };
+        self.motion.add_pose(time_ns, &local_pose);
+        let mut result = ScanResult {
+            time_ns,
+            local_pose,
+            score,
+            points: matching_points.len(),
+            insertion: None,
+        };
+        if self.motion_filter.is_similar(time_ns, &local_pose) {
+            return Ok(result);
+        }
+        let in_local = RangeData {
+            origin: data.origin,
+            returns,
+            misses,
+        }
+        .transformed(&local_pose);
+        let inserted = self.submaps.insert(&in_local);
+        let inserted_into = inserted
+            .inserted_into
+            .iter()
+            .map(|&id| {
+                let pose = self
+                    .submaps
+                    .active()
+                    .iter()
+                    .find(|s| s.id == id)
+                    .map(|s| s.local_pose);
+                let pose = pose.or_else(|| {
+                    inserted
+                        .finished
+                        .as_ref()
+                        .filter(|f| f.id == id)
+                        .map(|f| f.local_pose)
+                });
+                (id, pose.unwrap_or_else(Rigid2::identity))
+            })
+            .collect();
+        let node_points =
+            adaptive_voxel_filter(&data.returns, &self.cfg.loop_closure_adaptive_voxel_filter);
+        result.insertion = Some(Insertion {
+            node_points: Arc::new(node_points),
+            inserted_into,
+            finished: inserted.finished,
+        });
+        Ok(result)
+    }
+}

@@ -1,0 +1,364 @@
+//! The pipeline: time-ordered messages in, events out, and at the end the
+//! optimised trajectory and submaps.
+
+use std::collections::{BTreeMap, HashMap};
+use std::sync::Arc;
+
+use super::config::SlamConfig;
+use super::events::{Event, EventSink};
+use super::local::{LocalSlam, Skipped};
+use crate::fusion::extrapolator::Extrapolator;
+use crate::geometry::{Rigid2, rigid};
+use crate::graph::pose_graph::NodeInput;
+use crate::graph::worker::{GraphEvent, GraphWorker};
+use crate::grid::export::{OccupancyMap, merge};
+use crate::grid::submaps::Submap;
+use crate::logs::select::Selection;
+use crate::logs::{LogError, LogReader, Message, MessageData};
+use crate::sensor::Quaternion;
+
+/// Why a run failed.
+#[derive(Debug, thiserror::Error)]
+pub enum SlamError {
+    /// The log could not be read.
+    #[error(transparent)]
+    Log(#[from] LogError),
+    /// The log holds no usable scan.
+    #[error("the log has no usable laser scans ({0})")]
+    NoScans(String),
+    /// The configuration is invalid.
+    #[error("invalid configuration: {0}")]
+    Config(String),
+    /// The pose-graph worker could not start or died.
+    #[error("pose graph worker: {0}")]
+    Worker(String),
+}
+
+/// The outcome of a run.
+#[derive(Debug, Clone)]
+pub struct RunResult {
+    /// Trajectory nodes: (scan time, optimised global pose).
+    pub trajectory: Vec<(i64, Rigid2)>,
+    /// All submaps, by id.
+    pub submaps: Vec<Arc<Submap>>,
+    /// Optimised global pose of each submap.
+    pub submap_poses: Vec<Rigid2>,
+    /// Loop-closure constraints in the final graph.
+    pub loop_closures: usize,
+    /// Scans read.
+    pub scans: u64,
+    /// Scans skipped (no usable beam).
+    pub skipped_scans: u64,
+    /// First to last message time, seconds.
+    pub log_duration_s: f64,
+    /// Final optimisation's χ².
+    pub final_chi2: f64,
+}
+
+impl RunResult {
+    /// The merged map at `resolution`.
+    pub fn map(&self) -> OccupancyMap {
+        let refs: Vec<&Submap> = self.submaps.iter().map(|s| s.as_ref()).collect();
+        let res = self
+            .submaps
+            .first()
+            .map_or(0.05, |s| s.grid.limits().resolution);
+        merge(&refs, &self.submap_poses, res)
+    }
+
+    /// The trajectory in TUM format: `t x y z qx qy qz qw` per node.
+    pub fn trajectory_tum(&self) -> String {
+        tum(&self.trajectory)
+    }
+}
+
+/// TUM lines for a trajectory (time in seconds with 9 decimals).
+pub fn tum(trajectory: &[(i64, Rigid2)]) -> String {
+    use std::fmt::Write;
+    let mut out = String::with_capacity(trajectory.len() * 80);
+    for (t, pose) in trajectory {
+        let q = Quaternion::from_yaw(pose.rotation.angle());
+        let secs = t.div_euclid(1_000_000_000);
+        let nanos = t.rem_euclid(1_000_000_000);
+        let _ = writeln!(
+            out,
+            "{secs}.{nanos:09} {:.6} {:.6} 0 0 0 {:.9} {:.9}",
+            pose.translation.x, pose.translation.y, q.z, q.w
+        );
+    }
+    out
+}
+
+/// A running SLAM pipeline.
+pub struct Slam {
+    local: LocalSlam,
+    graph: GraphWorker,
+    /// Sensor frame → tracking frame, from static transforms.
+    extrinsics: HashMap<String, Rigid2>,
+    first_time_ns: Option<i64>,
+    last_time_ns: i64,
+    scans: u64,
+    skipped: u64,
+    nodes: usize,
+    last_node_time_ns: Option<i64>,
+    finished_submaps: BTreeMap<usize, Arc<Submap>>,
+    insertions_since_snapshot: usize,
+    /// Emit a submap snapshot every this many insertions (None: only when finished).
+    snapshot_every: Option<usize>,
+}
+
+impl Slam {
+    /// Starts a pipeline (and its pose-graph worker).
+    pub fn new(config: &SlamConfig) -> Result<Self, SlamError> {
+        config.validate().map_err(SlamError::Config)?;
+        let graph = GraphWorker::start(config.pose_graph.clone())
+            .map_err(|e| SlamError::Worker(e.to_string()))?;
+        let local = LocalSlam::new(config.local.clone(), Box::new(Extrapolator::new()));
+        Ok(Self {
+            local,
+            graph,
+            extrinsics: HashMap::new(),
+            first_time_ns: None,
+            last_time_ns: 0,
+            scans: 0,
+            skipped: 0,
+            nodes: 0,
+            last_node_time_ns: None,
+            finished_submaps: BTreeMap::new(),
+            insertions_since_snapshot: 0,
+            snapshot_every: None,
+        })
+    }
+
+    /// Emit submap snapshots every `n` insertions (for live viewers).
+    pub fn with_snapshots_every(mut self, n: usize) -> Self {
+        self.snapshot_every = Some(n.max(1));
+        self
+    }
+
+    /// Handles one message (they must come in time order: see [`Selection`]).
+    pub fn handle(&mut self, msg: &Message, sink: &mut dyn EventSink) {
+        // The log's clock is that of its sensors: static transforms (a CARMEN
+        // PARAM, say) may carry no time of their own.
+        if !matches!(
+            msg.data,
+            MessageData::Transforms { .. } | MessageData::Other(_)
+        ) {
+            self.first_time_ns.get_or_insert(msg.time_ns);
+            self.last_time_ns = self.last_time_ns.max(msg.time_ns);
+        }
+        match &msg.data {
+            MessageData::Transforms {
+                is_static: true,
+                transforms,
+            } => {
+                for t in transforms {
+                    let pose = rigid(t.translation.x, t.translation.y, t.rotation.yaw());
+                    self.extrinsics.insert(t.child_frame_id.clone(), pose);
+                }
+            }
+            MessageData::Imu(imu) => self.local.motion().add_imu(msg.time_ns, imu),
+            MessageData::Odometry(odom) => self.local.motion().add_odometry(msg.time_ns, odom),
+            MessageData::Scan(scan) => {
+                if let Some(p) = scan.odom_pose {
+                    self.local.motion().add_odometry_pose(msg.time_ns, p);
+                }
+                self.scans += 1;
+                let extrinsic = self
+                    .extrinsics
+                    .get(&scan.frame_id)
+                    .copied()
+                    .unwrap_or_else(Rigid2::identity);
+                match self.local.add_scan(msg.time_ns, scan, &extrinsic) {
+                    Ok(result) => self.on_scan(result, sink),
+                    Err(Skipped::NoReturns) => {
+                        self.skipped += 1;
+                        if self.skipped.is_power_of_two() {
+                            sink.event(&Event::Warning {
+                                message: format!(
+                                    "{} scans had no usable range reading and were skipped",
+                                    self.skipped
+                                ),
+                            });
+                        }
+                    }
+                }
+                if self.scans % 50 == 0 {
+                    self.progress(0, sink);
+                }
+            }
+            MessageData::Transforms { .. } | MessageData::Other(_) => {}
+        }
+        self.forward_graph_events(sink);
+    }
+
+    fn progress(&self, bytes_read: u64, sink: &mut dyn EventSink) {
+        let log_time_s =
+            (self.last_time_ns - self.first_time_ns.unwrap_or(self.last_time_ns)) as f64 * 1e-9;
+        sink.event(&Event::Progress {
+            bytes_read,
+            log_time_s,
+            scans: self.scans,
+        });
+    }
+
+    fn on_scan(&mut self, result: super::local::ScanResult, sink: &mut dyn EventSink) {
+        let node = result.insertion.as_ref().map(|_| self.nodes);
+        sink.event(&Event::Pose {
+            time_ns: result.time_ns,
+            local_pose: result.local_pose,
+            node,
+            score: result.score,
+            points: result.points,
+        });
+        let Some(insertion) = result.insertion else {
+            return;
+        };
+        let odometry_from_previous = self
+            .last_node_time_ns
+            .and_then(|t| self.local.motion().odometry_between(t, result.time_ns));
+        let motion_information = self
+            .local
+            .motion()
+            .motion_covariance()
+            .and_then(|c| c.try_inverse());
+        self.graph.add_node(NodeInput {
+            time_ns: result.time_ns,
+            local_pose: result.local_pose,
+            points: insertion.node_points,
+            inserted_into: insertion.inserted_into,
+            odometry_from_previous,
+            motion_information,
+        });
+        self.nodes += 1;
+        self.last_node_time_ns = Some(result.time_ns);
+        if let Some(done) = insertion.finished {
+            sink.event(&Event::SubmapUpdated {
+                id: done.id,
+                local_pose: done.local_pose,
+                num_range_data: done.num_range_data,
+                finished: true,
+                grid: Arc::new(done.grid.clone()),
+            });
+            self.graph.submap_finished(done.clone());
+            self.finished_submaps.insert(done.id, done);
+        }
+        self.insertions_since_snapshot += 1;
+        if self
+            .snapshot_every
+            .is_some_and(|n| self.insertions_since_snapshot >= n)
+        {
+            self.insertions_since_snapshot = 0;
+            for s in self.local.submaps().active() {
+                sink.event(&Event::SubmapUpdated {
+                    id: s.id,
+                    local_pose: s.local_pose,
+                    num_range_data: s.num_range_data,
+                    finished: false,
+                    grid: Arc::new(s.grid.clone()),
+                });
+            }
+        }
+    }
+
+    fn forward_graph_events(&mut self, sink: &mut dyn EventSink) {
+        for e in self.graph.poll() {
+            forward(e, false, sink);
+        }
+    }
+
+    /// Ends the run: drains the pose graph, runs the final optimisation,
+    /// returns the result.
+    pub fn finish(self, sink: &mut dyn EventSink) -> Result<RunResult, SlamError> {
+        self.progress(0, sink);
+        let active: Vec<Arc<Submap>> = self
+            .local
+            .submaps()
+            .active()
+            .iter()
+            .map(|s| Arc::new(s.clone()))
+            .collect();
+        let (graph, events) = self
+            .graph
+            .finish()
+            .ok_or_else(|| SlamError::Worker("the worker panicked".into()))?;
+        let n = events.len();
+        for (i, e) in events.into_iter().enumerate() {
+            forward(e, i + 1 == n, sink);
+        }
+        if self.scans == 0 || self.nodes == 0 {
+            return Err(SlamError::NoScans(format!(
+                "{} scans read, {} skipped",
+                self.scans, self.skipped
+            )));
+        }
+        let mut submaps: Vec<Arc<Submap>> = self.finished_submaps.into_values().collect();
+        submaps.extend(active);
+        submaps.sort_by_key(|s| s.id);
+        let submap_poses = graph.submap_poses();
+        submaps.truncate(submap_poses.len());
+        Ok(RunResult {
+            trajectory: graph.node_poses(),
+            submaps,
+            submap_poses,
+            loop_closures: graph.loop_closure_count(),
+            scans: self.scans,
+            skipped_scans: self.skipped,
+            log_duration_s: (self.last_time_ns - self.first_time_ns.unwrap_or(0)) as f64 * 1e-9,
+            final_chi2: graph.last_summary.chi2,
+        })
+    }
+}
+
+fn forward(e: GraphEvent, is_final: bool, sink: &mut dyn EventSink) {
+    match e {
+        GraphEvent::LoopClosure {
+            node,
+            submap,
+            score,
+        } => sink.event(&Event::LoopClosure {
+            node,
+            submap,
+            score,
+        }),
+        GraphEvent::Optimized {
+            nodes,
+            submaps,
+            summary,
+        } => sink.event(&Event::GraphOptimized {
+            nodes,
+            submaps,
+            summary,
+            is_final,
+        }),
+    }
+}
+
+/// Runs the pipeline over a whole log.
+pub fn run_log(
+    reader: Box<dyn LogReader + '_>,
+    config: &SlamConfig,
+    sink: &mut dyn EventSink,
+) -> Result<RunResult, SlamError> {
+    let mut slam = Slam::new(config)?;
+    let mut selection = Selection::new(reader, config.input.clone());
+    let mut count = 0u64;
+    while let Some(msg) = selection.next_message()? {
+        slam.handle(&msg, sink);
+        count += 1;
+        if count % 256 == 0 {
+            sink.event(&Event::Progress {
+                bytes_read: selection.reader().bytes_read(),
+                log_time_s: (slam.last_time_ns - slam.first_time_ns.unwrap_or(0)) as f64 * 1e-9,
+                scans: slam.scans,
+            });
+        }
+    }
+    let dropped = selection.stats().dropped_late;
+    if dropped > 0 {
+        sink.event(&Event::Warning {
+            message: format!("{dropped} messages arrived too late to order and were dropped"),
+        });
+    }
+    slam.finish(sink)
+}

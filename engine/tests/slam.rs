@@ -1,0 +1,136 @@
+//! The SLAM pipeline end to end on real data: relation errors against the
+//! ACES ground truth inside the bundled 300 s sample, the exported map,
+//! determinism, and bad input.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+
+use std::io::Read;
+
+use mapwright_engine::eval::{relation_errors, relations::read_relations};
+use mapwright_engine::logs;
+use mapwright_engine::slam::{self, SlamConfig, SlamError, events};
+
+fn sample() -> Vec<u8> {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../assets/sample/aces-first-300s.clf.gz"
+    );
+    std::fs::read(path).unwrap()
+}
+
+/// The first `seconds` of the sample log, as CARMEN text.
+fn sample_excerpt(seconds: f64) -> Vec<u8> {
+    let mut text = String::new();
+    flate2::read::MultiGzDecoder::new(&sample()[..])
+        .read_to_string(&mut text)
+        .unwrap();
+    let start = 70.18;
+    let lines: Vec<&str> = text
+        .lines()
+        .take_while(|l| {
+            let f: Vec<&str> = l.split_whitespace().collect();
+            !(l.starts_with("FLASER") || l.starts_with("ODOM"))
+                || f[f.len() - 3].parse::<f64>().unwrap() < start + seconds
+        })
+        .collect();
+    (lines.join("\n") + "\n").into_bytes()
+}
+
+fn run(bytes: &[u8], config: &SlamConfig) -> Result<slam::RunResult, SlamError> {
+    slam::run_log(logs::open(bytes).unwrap(), config, &mut events::ignore())
+}
+
+#[test]
+fn aces_sample_meets_the_relation_bar_and_exports_a_map() {
+    let result = run(&sample(), &SlamConfig::default()).unwrap();
+    let text = std::fs::read_to_string(common::data("aces/aces.relations")).unwrap();
+    let rels = read_relations(&text).unwrap();
+    let e = relation_errors(&result.trajectory, &rels);
+    println!("{e:?}, {} loop closures", result.loop_closures);
+    // The relations inside the first 300 s (measured: 289 relations,
+    // 0.036 m and 0.67° mean). Cartographer on all of aces: 0.0375 m, 0.373°.
+    assert!(e.relations > 250, "{e:?}");
+    assert!(e.trans_abs_mean_m < 0.06, "{e:?}");
+    assert!(e.rot_abs_mean_deg < 1.0, "{e:?}");
+    assert!(result.loop_closures > 10, "the corridor loop closes");
+
+    let map = result.map();
+    let (occupied, free, _) = map.fractions();
+    assert!(
+        (0.002..0.05).contains(&occupied) && free > 0.02,
+        "{occupied} {free}"
+    );
+    let pgm = map.to_pgm();
+    let header = format!(
+        "P5\n# mapwright map, resolution 0.05 m\n{} {}\n255\n",
+        map.width, map.height
+    );
+    assert!(pgm.starts_with(header.as_bytes()));
+    assert_eq!(pgm.len(), header.len() + map.width * map.height);
+    let yaml = map.to_yaml("map.pgm");
+    assert!(yaml.contains("resolution: 0.05") && yaml.contains("image: map.pgm"));
+}
+
+#[test]
+fn two_runs_give_identical_trajectories() {
+    let bytes = sample_excerpt(60.0);
+    let a = run(&bytes, &SlamConfig::default()).unwrap();
+    let b = run(&bytes, &SlamConfig::default()).unwrap();
+    assert!(a.trajectory.len() > 50);
+    assert_eq!(a.trajectory_tum(), b.trajectory_tum());
+}
+
+#[test]
+fn a_log_without_scans_is_a_clear_error() {
+    let log = "ODOM 0 0 0 0 0 0 1.0 h 0\nODOM 0.1 0 0 0 0 0 1.1 h 0\n";
+    let err = run(log.as_bytes(), &SlamConfig::default()).unwrap_err();
+    assert!(matches!(err, SlamError::NoScans(_)), "{err}");
+    assert!(err.to_string().contains("no usable laser scans"));
+}
+
+#[test]
+fn all_nan_scans_are_skipped_and_reported() {
+    let nans = vec!["nan"; 180].join(" ");
+    let log: String = (0..20)
+        .map(|i| format!("FLASER 180 {nans} 0 0 0 0 0 0 {}.0 h 0\n", 10 + i))
+        .collect();
+    let err = run(log.as_bytes(), &SlamConfig::default()).unwrap_err();
+    assert!(
+        err.to_string().contains("20 scans read, 20 skipped"),
+        "{err}"
+    );
+}
+
+#[test]
+fn time_going_backwards_and_huge_scans_do_not_break_the_run() {
+    let mut text = String::from_utf8(sample_excerpt(60.0)).unwrap();
+    // A scan from the past (dropped by the reorder window, counted) and a
+    // 10 000-beam scan (processed).
+    text.push_str(&format!(
+        "FLASER 180 {} 0 0 0 0 0 0 75.0 h 0\n",
+        vec!["2.0"; 180].join(" ")
+    ));
+    text.push_str(&format!(
+        "FLASER 10000 {} 0 0 0 0 0 0 135.0 h 0\n",
+        vec!["3.0"; 10000].join(" ")
+    ));
+    let mut warnings = Vec::new();
+    let mut sink = |e: &slam::Event| {
+        if let slam::Event::Warning { message } = e {
+            warnings.push(message.clone());
+        }
+    };
+    let r = slam::run_log(
+        logs::open(text.as_bytes()).unwrap(),
+        &SlamConfig::default(),
+        &mut sink,
+    )
+    .unwrap();
+    assert!(r.trajectory.len() > 10);
+    assert!(
+        warnings.iter().any(|w| w.contains("too late")),
+        "{warnings:?}"
+    );
+}

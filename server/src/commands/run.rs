@@ -1,0 +1,197 @@
+//! `mapwright run LOG`: SLAM over a log, writing the map, the trajectory and
+//! a summary.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context;
+use mapwright_engine::slam::{self, Event, Mode, SlamConfig};
+
+/// Arguments of `run`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The log (ROS 2 MCAP, ROS 1 bag or CARMEN; gzip accepted).
+    pub log: PathBuf,
+    /// Pipeline variant.
+    #[arg(long, default_value = "baseline")]
+    pub mode: Mode,
+    /// TOML file overriding configuration defaults.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Output directory (default: out/<log name>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Scan topic (default: the first scan stream).
+    #[arg(long)]
+    pub scan_topic: Option<String>,
+    /// IMU topic (default: the first IMU stream).
+    #[arg(long)]
+    pub imu_topic: Option<String>,
+    /// Odometry topic (default: the first odometry stream).
+    #[arg(long)]
+    pub odom_topic: Option<String>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// What `summary.json` holds.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Summary {
+    /// Pipeline variant.
+    pub mode: Mode,
+    /// Scans read.
+    pub scans: u64,
+    /// Scans skipped.
+    pub skipped_scans: u64,
+    /// Trajectory nodes.
+    pub nodes: usize,
+    /// Submaps.
+    pub submaps: usize,
+    /// Loop-closure constraints.
+    pub loop_closures: usize,
+    /// Log duration, seconds.
+    pub log_duration_s: f64,
+    /// Wall-clock time, seconds.
+    pub wall_s: f64,
+    /// Log duration / wall time.
+    pub realtime_factor: f64,
+    /// Peak resident memory of the process, MiB.
+    pub peak_rss_mib: f64,
+    /// Map size in cells and its occupied / free / unknown fractions.
+    pub map_cells: (usize, usize),
+    /// Occupied, free and unknown fractions of the map.
+    pub map_fractions: (f64, f64, f64),
+    /// Final χ² of the pose graph.
+    pub final_chi2: f64,
+}
+
+/// Loads the configuration: defaults, then the file, then the flags.
+pub fn load_config(args: &Args) -> anyhow::Result<SlamConfig> {
+    let mut config = match &args.config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("cannot read {}", p.display()))?;
+            SlamConfig::from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
+        }
+        None => SlamConfig::default(),
+    };
+    config.mode = args.mode;
+    for (slot, v) in [
+        (&mut config.input.scan_topic, &args.scan_topic),
+        (&mut config.input.imu_topic, &args.imu_topic),
+        (&mut config.input.odom_topic, &args.odom_topic),
+    ] {
+        if v.is_some() {
+            slot.clone_from(v);
+        }
+    }
+    Ok(config)
+}
+
+/// Peak resident set size of this process, MiB (Linux; 0 elsewhere).
+pub fn peak_rss_mib() -> f64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
+        .map_or(0.0, |kb| kb / 1024.0)
+}
+
+/// Runs SLAM on `args.log` and writes the results to the output directory.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let config = load_config(&args)?;
+    let out = args.out.clone().unwrap_or_else(|| {
+        let stem = args
+            .log
+            .file_name()
+            .and_then(|s| s.to_str())
+            .unwrap_or("log");
+        PathBuf::from("out").join(stem.split('.').next().unwrap_or(stem))
+    });
+    let (result, summary) = run_to_dir(&args.log, &config, &out, args.quiet)?;
+    let _ = result;
+    println!(
+        "{} scans, {} nodes, {} submaps, {} loop closures; {:.1} s of log in {:.1} s ({:.1}× real time), peak RSS {:.0} MiB",
+        summary.scans,
+        summary.nodes,
+        summary.submaps,
+        summary.loop_closures,
+        summary.log_duration_s,
+        summary.wall_s,
+        summary.realtime_factor,
+        summary.peak_rss_mib
+    );
+    println!(
+        "wrote {}/{{map.pgm,map.yaml,map.png,trajectory.tum,summary.json,config.toml}}",
+        out.display()
+    );
+    Ok(())
+}
+
+/// Runs SLAM on a log file and writes every result file into `out`.
+pub fn run_to_dir(
+    log: &Path,
+    config: &SlamConfig,
+    out: &Path,
+    quiet: bool,
+) -> anyhow::Result<(slam::RunResult, Summary)> {
+    let reader = super::open_log(log)?;
+    let total = std::fs::metadata(log).map(|m| m.len()).unwrap_or(0);
+    let bar = if quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(total)
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {percent:>3}% {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let started = Instant::now();
+    let mut sink = |e: &Event| match e {
+        Event::Progress {
+            bytes_read,
+            log_time_s,
+            scans,
+        } => {
+            bar.set_position(*bytes_read);
+            bar.set_message(format!("{scans} scans, {log_time_s:.0} s of log"));
+        }
+        Event::Warning { message } => bar.println(format!("warning: {message}")),
+        _ => {}
+    };
+    let result = slam::run_log(reader, config, &mut sink)
+        .with_context(|| format!("mapping {}", log.display()))?;
+    let wall_s = started.elapsed().as_secs_f64();
+    bar.finish_and_clear();
+    let map = result.map();
+    let summary = Summary {
+        mode: config.mode,
+        scans: result.scans,
+        skipped_scans: result.skipped_scans,
+        nodes: result.trajectory.len(),
+        submaps: result.submaps.len(),
+        loop_closures: result.loop_closures,
+        log_duration_s: result.log_duration_s,
+        wall_s,
+        realtime_factor: result.log_duration_s / wall_s.max(1e-9),
+        peak_rss_mib: peak_rss_mib(),
+        map_cells: (map.width, map.height),
+        map_fractions: map.fractions(),
+        final_chi2: result.final_chi2,
+    };
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let files: [(&str, Vec<u8>); 6] = [
+        ("map.pgm", map.to_pgm()),
+        ("map.yaml", map.to_yaml("map.pgm").into_bytes()),
+        ("map.png", map.to_png()),
+        ("trajectory.tum", result.trajectory_tum().into_bytes()),
+        ("summary.json", serde_json::to_vec_pretty(&summary)?),
+        ("config.toml", config.to_toml().into_bytes()),
+    ];
+    for (name, bytes) in files {
+        super::write_atomic(&out.join(name), &bytes)?;
+    }
+    Ok((result, summary))
+}
