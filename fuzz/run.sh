@@ -21,7 +21,7 @@ for f in $data/ros1-ccny-laser-scan-matcher-demo/demo.bag $data/ros1-robot-local
 for target in mcap ros1_bag carmen; do
   log=$(mktemp)
   status=ok
-  cargo fuzz run "$target" "corpus/$target" -- -max_total_time="$secs" -rss_limit_mb=2048 -max_len=262144 \
+  cargo fuzz run "$target" "corpus/$target" -- -max_total_time="$secs" -rss_limit_mb=2048 -max_len=262144 -print_final_stats=1 \
     >"$log" 2>&1 || status="FOUND A CRASH (see fuzz/artifacts/$target)"
   execs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "$log" | grep -o '[0-9]*$' || echo "?")
   cov=$(grep -o 'cov: [0-9]*' "$log" | tail -1 || true)

@@ -163,3 +163,16 @@ fn not_a_log_is_named_as_such() {
     let err = read(&[0x1f, 0x8b, 8, 0, 0, 0, 0, 0, 0, 3, 1, 2, 3], "bad gzip").unwrap_err();
     assert!(!err.to_string().is_empty());
 }
+
+#[test]
+fn fuzz_finding_huge_mcap_chunk_is_rejected_without_allocating_it() {
+    // A demo.mcap excerpt whose chunk header the fuzzer set to claim
+    // 0x06ff_ffff_ffff_ffff bytes; it used to exhaust memory.
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/fuzz-mcap-oom-huge-chunk.mcap"
+    );
+    let data = std::fs::read(path).unwrap();
+    let err = read(&data, "fuzz artifact").unwrap_err().to_string();
+    assert!(err.contains("MCAP"), "{err}");
+}

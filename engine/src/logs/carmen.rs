@@ -178,6 +178,22 @@ impl<R: BufRead + Send> CarmenReader<R> {
         if name == "PARAM" {
             return self.param(&fields, line.len());
         }
+        if !matches!(name, "ODOM" | "FLASER" | "RLASER" | "ROBOTLASER1") {
+            // Not decoded: counted with whatever time it carries (NEFF lines
+            // of GMapping's corrected logs carry none).
+            let time_ns = fields
+                .len()
+                .checked_sub(3)
+                .filter(|&i| i > 0)
+                .and_then(|i| parse_time_ns(fields[i]))
+                .unwrap_or(self.last_time_ns);
+            let stream = self.stream(name, StreamKind::Other);
+            return Ok(Some(Message {
+                stream,
+                time_ns,
+                data: MessageData::Other(line.len()),
+            }));
+        }
         // Every message ends in `ipc_timestamp ipc_hostname logger_timestamp`.
         if fields.len() < 4 {
             return Err(self.err(format!("{name} has only {} fields", fields.len())));
@@ -598,6 +614,13 @@ mod tests {
             let err = read_all(log).unwrap_err().to_string();
             assert!(err.contains(needle), "{err}");
         }
+    }
+
+    #[test]
+    fn undecoded_lines_need_no_timestamp() {
+        let msgs = read_all("ODOM 0 0 0 0 0 0 5.5 h 0\nNEFF 23.5\n").unwrap();
+        assert_eq!(msgs[1].time_ns, 5_500_000_000);
+        assert!(matches!(msgs[1].data, MessageData::Other(_)));
     }
 
     #[test]

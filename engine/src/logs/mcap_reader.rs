@@ -29,9 +29,13 @@ enum Encoding {
 
 impl<R: Read> McapReader<R> {
     pub(crate) fn new(source: R, count: Arc<AtomicU64>) -> Self {
+        // The record-length limit applies to chunks (compressed and
+        // decompressed sizes) only with prevalidation; without it a chunk
+        // header claiming exabytes makes the reader allocate them (found by
+        // fuzzing: tests/fixtures/fuzz-mcap-oom-huge-chunk.mcap).
         let options = LinearReaderOptions::default()
             .with_record_length_limit(super::MAX_RECORD_BYTES)
-            .with_validate_chunk_crcs(true);
+            .with_prevalidate_chunk_crcs(true);
         Self {
             messages: mcap::io::MessageReader::new_with_options(source, options),
             streams: Vec::new(),
