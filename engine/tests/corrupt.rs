@@ -176,3 +176,19 @@ fn fuzz_finding_huge_mcap_chunk_is_rejected_without_allocating_it() {
     let err = read(&data, "fuzz artifact").unwrap_err().to_string();
     assert!(err.contains("MCAP"), "{err}");
 }
+
+#[test]
+fn fuzz_finding_huge_schema_name_is_rejected_without_allocating_it() {
+    // A Schema record whose name length the fuzzer set to ~4 GB; the mcap
+    // crate's record parser allocated it up front and aborted the process.
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/fuzz-mcap-oom-schema-name.mcap"
+    );
+    let data = std::fs::read(path).unwrap();
+    let err = read(&data, "fuzz artifact").unwrap_err().to_string();
+    assert!(
+        err.contains("schema record") || err.contains("MCAP"),
+        "{err}"
+    );
+}
