@@ -82,6 +82,17 @@ impl<'a> Cursor<'a> {
         self.data.len() - self.pos
     }
 
+    /// `n` if `n` elements of `elem_size` bytes fit in what is left.
+    fn check_fits(&self, n: usize, elem_size: usize) -> Result<usize, WireError> {
+        if n.saturating_mul(elem_size) > self.remaining() {
+            return Err(self.err(format!(
+                "sequence of {n} elements does not fit in the {} bytes left",
+                self.remaining()
+            )));
+        }
+        Ok(n)
+    }
+
     fn err(&self, message: String) -> WireError {
         WireError {
             offset: self.pos,
@@ -128,13 +139,7 @@ impl WireRead for Ros1Reader<'_> {
     }
     fn seq_len(&mut self, elem_size: usize) -> Result<usize, WireError> {
         let n = self.u32()? as usize;
-        if n.saturating_mul(elem_size) > self.cur.remaining() {
-            return Err(self.cur.err(format!(
-                "sequence of {n} elements does not fit in the {} bytes left",
-                self.cur.remaining()
-            )));
-        }
-        Ok(n)
+        self.cur.check_fits(n, elem_size)
     }
     fn header(&mut self) -> Result<(i64, String), WireError> {
         let _seq = self.u32()?;
@@ -217,13 +222,7 @@ impl WireRead for CdrReader<'_> {
     }
     fn seq_len(&mut self, elem_size: usize) -> Result<usize, WireError> {
         let n = self.u32()? as usize;
-        if n.saturating_mul(elem_size) > self.cur.remaining() {
-            return Err(self.cur.err(format!(
-                "sequence of {n} elements does not fit in the {} bytes left",
-                self.cur.remaining()
-            )));
-        }
-        Ok(n)
+        self.cur.check_fits(n, elem_size)
     }
     fn header(&mut self) -> Result<(i64, String), WireError> {
         let sec = self.i32()?;
