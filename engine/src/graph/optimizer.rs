@@ -176,9 +176,8 @@ pub fn optimize(
             }
         }
         let (_, new_cost) = cost(&candidate, constraints);
-        // Decrease predicted by the damped model: −½ δᵀ(2g + Hδ) ≈ −δᵀg − ½ δᵀHδ,
-        // here via the damped system's identity: predicted = ½ δᵀ(λ D δ − g)·2.
-        let predicted = predicted_decrease(&system, &step, lambda);
+        // Gain ratio: actual decrease over the decrease the linear model predicts.
+        let predicted = predicted_decrease(&system, &step);
         let rho = (current_cost - new_cost) / predicted.max(1e-300);
         if new_cost < current_cost && rho > 0.0 {
             let decrease = (current_cost - new_cost) / current_cost.max(1e-300);
@@ -246,7 +245,7 @@ fn normal_equations(
 
 /// The cost decrease the damped linear model predicts for `step`:
 /// −(gᵀδ + ½ δᵀHδ), evaluated on the undamped H.
-fn predicted_decrease(system: &NormalEquations, step: &[f64], _lambda: f64) -> f64 {
+fn predicted_decrease(system: &NormalEquations, step: &[f64]) -> f64 {
     let mut g_dot = 0.0;
     for (g, d) in system.gradient.iter().zip(step) {
         g_dot += g * d;

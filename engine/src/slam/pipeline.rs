@@ -183,23 +183,10 @@ impl Slam {
                         }
                     }
                 }
-                if self.scans % 50 == 0 {
-                    self.progress(0, sink);
-                }
             }
             MessageData::Transforms { .. } | MessageData::Other(_) => {}
         }
         self.forward_graph_events(sink);
-    }
-
-    fn progress(&self, bytes_read: u64, sink: &mut dyn EventSink) {
-        let log_time_s =
-            (self.last_time_ns - self.first_time_ns.unwrap_or(self.last_time_ns)) as f64 * 1e-9;
-        sink.event(&Event::Progress {
-            bytes_read,
-            log_time_s,
-            scans: self.scans,
-        });
     }
 
     fn on_scan(&mut self, result: super::local::ScanResult, sink: &mut dyn EventSink) {
@@ -233,13 +220,7 @@ impl Slam {
         self.nodes += 1;
         self.last_node_time_ns = Some(result.time_ns);
         if let Some(done) = insertion.finished {
-            sink.event(&Event::SubmapUpdated {
-                id: done.id,
-                local_pose: done.local_pose,
-                num_range_data: done.num_range_data,
-                finished: true,
-                grid: Arc::new(done.grid.clone()),
-            });
+            sink.event(&submap_event(&done));
             self.graph.submap_finished(done.clone());
             self.finished_submaps.insert(done.id, done);
         }
@@ -250,13 +231,7 @@ impl Slam {
         {
             self.insertions_since_snapshot = 0;
             for s in self.local.submaps().active() {
-                sink.event(&Event::SubmapUpdated {
-                    id: s.id,
-                    local_pose: s.local_pose,
-                    num_range_data: s.num_range_data,
-                    finished: false,
-                    grid: Arc::new(s.grid.clone()),
-                });
+                sink.event(&submap_event(s));
             }
         }
     }
@@ -270,7 +245,6 @@ impl Slam {
     /// Ends the run: drains the pose graph, runs the final optimisation,
     /// returns the result.
     pub fn finish(self, sink: &mut dyn EventSink) -> Result<RunResult, SlamError> {
-        self.progress(0, sink);
         let active: Vec<Arc<Submap>> = self
             .local
             .submaps()
@@ -307,6 +281,17 @@ impl Slam {
             log_duration_s: (self.last_time_ns - self.first_time_ns.unwrap_or(0)) as f64 * 1e-9,
             final_chi2: graph.last_summary.chi2,
         })
+    }
+}
+
+/// A snapshot event of a submap.
+fn submap_event(s: &Submap) -> Event {
+    Event::SubmapUpdated {
+        id: s.id,
+        local_pose: s.local_pose,
+        num_range_data: s.num_range_data,
+        finished: s.finished,
+        grid: Arc::new(s.grid.clone()),
     }
 }
 
