@@ -5,7 +5,12 @@
 //! - [`sensor`] — the sensor message types every other module speaks
 //!   (range scans, IMU, wheel odometry, static transforms);
 //! - [`logs`] — streaming readers for ROS 2 MCAP, ROS 1 bags and CARMEN logs,
-//!   stream selection and time ordering, and an MCAP writer for `convert`.
+//!   stream selection and time ordering, and an MCAP writer for `convert`;
+//! - [`grid`], [`matching`], [`graph`], [`slam`] — Cartographer-style local
+//!   and global SLAM;
+//! - [`fusion`] — motion models: Cartographer's extrapolator and the
+//!   (adaptive) unscented Kalman filter of IMU and wheel odometry;
+//! - [`sim`] — the fusion simulator; [`eval`] — relation, ATE and RPE metrics.
 //!
 //! Data flows one way: log bytes → [`logs::open`] → time-ordered
 //! [`logs::Message`]s → the SLAM pipeline.
@@ -18,4 +23,5 @@ pub mod grid;
 pub mod logs;
 pub mod matching;
 pub mod sensor;
+pub mod sim;
 pub mod slam;

@@ -73,7 +73,7 @@ fn husky_imu_and_odometry() {
     assert_eq!((odom.count, odom.kind), (3952, StreamKind::Odometry));
     assert_eq!(
         (by["/fix"].count, by["/fix"].kind),
-        (989, StreamKind::Other)
+        (989, StreamKind::NavSatFix)
     );
 }
 

@@ -26,6 +26,8 @@ enum Command {
     Eval(commands::eval::Args),
     /// Run aces, intel and mit-csail and print one table beside Cartographer's figures.
     Bench(commands::bench::Args),
+    /// The fusion experiment: plain fusion, UKF and AUKF on simulated IMU and odometry.
+    Simulate(commands::simulate::Args),
 }
 
 fn main() -> ExitCode {
@@ -43,6 +45,7 @@ fn main() -> ExitCode {
         Command::Run(args) => commands::run::run(args),
         Command::Eval(args) => commands::eval::run(args),
         Command::Bench(args) => commands::bench::run(args),
+        Command::Simulate(args) => commands::simulate::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

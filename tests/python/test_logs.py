@@ -54,7 +54,12 @@ def test_converted_bag_matches_rosbags(rel, data, mapwright, tmp_path):
     mapwright("convert", src, out)
     theirs = rosbags_messages(src)
     ours = mcap_messages(out)
-    known = {"sensor_msgs/msg/LaserScan", "sensor_msgs/msg/Imu", "nav_msgs/msg/Odometry"}
+    known = {
+        "sensor_msgs/msg/LaserScan",
+        "sensor_msgs/msg/Imu",
+        "nav_msgs/msg/Odometry",
+        "sensor_msgs/msg/NavSatFix",
+    }
     with AnyReader([src]) as r:
         topics = {c.topic for c in r.connections if c.msgtype in known}
     for topic in topics:
@@ -69,6 +74,10 @@ def test_converted_bag_matches_rosbags(rel, data, mapwright, tmp_path):
         if hasattr(a[0], "twist"):
             assert [m.twist.twist.linear.x for m in a] == [m.twist.twist.linear.x for m in b]
             assert [m.pose.pose.orientation.w for m in a] == [m.pose.pose.orientation.w for m in b]
+        if hasattr(a[0], "latitude"):
+            fields = lambda m: (m.status.status, m.status.service, m.latitude, m.longitude,
+                                m.altitude, list(m.position_covariance), m.position_covariance_type)
+            assert [fields(m) for m in a] == [fields(m) for m in b]
 
 
 @pytest.mark.parametrize(

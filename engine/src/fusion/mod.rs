@@ -5,7 +5,10 @@
 //! extrapolator, using wheel odometry and the gyro when the log has them.
 
 pub mod extrapolator;
+pub mod fuser;
 mod odometry_buffer;
+pub mod ukf;
+pub mod unscented;
 
 pub use odometry_buffer::OdometryBuffer;
 

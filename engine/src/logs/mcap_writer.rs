@@ -161,6 +161,12 @@ pub fn convert<W: Write + Seek>(
                 t,
                 &ros_msgs::encode_tf(transforms),
             )?,
+            MessageData::NavSatFix(fix) => o.write(
+                &topic,
+                ros_msgs::NAV_SAT_FIX,
+                t,
+                &ros_msgs::encode_nav_sat_fix(t, fix),
+            )?,
             MessageData::Other(_) => {
                 debug_assert_eq!(info.kind, StreamKind::Other);
                 o.stats.skipped += 1;

@@ -29,7 +29,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 pub use carmen::parse_time_ns;
 pub use error::{LogError, Result};
 
-use crate::sensor::{Imu, LaserScan, Odometry, Transform};
+use crate::sensor::{Imu, LaserScan, NavSatFix, Odometry, Transform};
 
 /// The largest single record (an MCAP record, a ROS 1 bag record or chunk,
 /// a CARMEN line) a reader accepts. Real 2D logs have records of kilobytes;
@@ -70,6 +70,8 @@ pub enum StreamKind {
     Odometry,
     /// `tf2_msgs/TFMessage` (`/tf`, `/tf_static`) or CARMEN laser offsets.
     Transforms,
+    /// `sensor_msgs/NavSatFix`: a reference track, not a SLAM input.
+    NavSatFix,
     /// Anything else: counted, not decoded.
     Other,
 }
@@ -106,6 +108,8 @@ pub enum MessageData {
         /// The transforms.
         transforms: Vec<Transform>,
     },
+    /// A GNSS fix.
+    NavSatFix(NavSatFix),
     /// A message of a type the engine does not use; its size in bytes.
     Other(usize),
 }

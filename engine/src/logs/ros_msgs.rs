@@ -1,9 +1,9 @@
-//! Decoding and encoding of the four ROS message types the engine uses,
+//! Decoding and encoding of the ROS message types the engine uses,
 //! generic over the wire encoding, and their ROS 2 schema texts.
 
 use super::wire::{CdrWriter, WireError, WireRead};
 use super::{MessageData, StreamKind};
-use crate::sensor::{Imu, LaserScan, Odometry, Quaternion, Transform, Vector3};
+use crate::sensor::{Imu, LaserScan, NavSatFix, Odometry, Quaternion, Transform, Vector3};
 
 /// ROS 2 type name of a laser scan.
 pub const LASER_SCAN: &str = "sensor_msgs/msg/LaserScan";
@@ -13,6 +13,8 @@ pub const IMU: &str = "sensor_msgs/msg/Imu";
 pub const ODOMETRY: &str = "nav_msgs/msg/Odometry";
 /// ROS 2 type name of a transform list.
 pub const TF_MESSAGE: &str = "tf2_msgs/msg/TFMessage";
+/// `sensor_msgs/msg/NavSatFix`.
+pub const NAV_SAT_FIX: &str = "sensor_msgs/msg/NavSatFix";
 
 /// What the engine makes of a ROS type name, ROS 1 (`sensor_msgs/LaserScan`)
 /// or ROS 2 (`sensor_msgs/msg/LaserScan`) spelling.
@@ -21,7 +23,8 @@ pub const TF_MESSAGE: &str = "tf2_msgs/msg/TFMessage";
 /// use mapwright_engine::logs::{ros_msgs::kind_of, StreamKind};
 /// assert_eq!(kind_of("sensor_msgs/LaserScan"), StreamKind::Scan);
 /// assert_eq!(kind_of("nav_msgs/msg/Odometry"), StreamKind::Odometry);
-/// assert_eq!(kind_of("sensor_msgs/msg/NavSatFix"), StreamKind::Other);
+/// assert_eq!(kind_of("sensor_msgs/msg/NavSatFix"), StreamKind::NavSatFix);
+/// assert_eq!(kind_of("std_msgs/msg/String"), StreamKind::Other);
 /// ```
 pub fn kind_of(type_name: &str) -> StreamKind {
     match type_name.replace("/msg/", "/").as_str() {
@@ -29,6 +32,7 @@ pub fn kind_of(type_name: &str) -> StreamKind {
         "sensor_msgs/Imu" => StreamKind::Imu,
         "nav_msgs/Odometry" => StreamKind::Odometry,
         "tf2_msgs/TFMessage" | "tf/tfMessage" => StreamKind::Transforms,
+        "sensor_msgs/NavSatFix" => StreamKind::NavSatFix,
         _ => StreamKind::Other,
     }
 }
@@ -64,6 +68,10 @@ pub fn decode<W: WireRead>(
                     transforms,
                 },
             )
+        }
+        StreamKind::NavSatFix => {
+            let (t, fix) = decode_nav_sat_fix(w)?;
+            (t, MessageData::NavSatFix(fix))
         }
         StreamKind::Other => (0, MessageData::Other(size)),
     })
@@ -154,6 +162,22 @@ pub fn decode_tf<W: WireRead>(w: &mut W) -> Result<Vec<Transform>, WireError> {
         .collect()
 }
 
+/// Decodes a `sensor_msgs/NavSatFix`.
+pub fn decode_nav_sat_fix<W: WireRead>(w: &mut W) -> Result<(i64, NavSatFix), WireError> {
+    let (t, frame_id) = w.header()?;
+    let fix = NavSatFix {
+        frame_id,
+        status: w.u8()? as i8,
+        service: w.u16()?,
+        latitude: w.f64()?,
+        longitude: w.f64()?,
+        altitude: w.f64()?,
+        position_covariance: w.f64_array()?,
+        position_covariance_type: w.u8()?,
+    };
+    Ok((t, fix))
+}
+
 fn put_vector3(w: &mut CdrWriter, v: &Vector3) {
     w.f64(v.x);
     w.f64(v.y);
@@ -220,6 +244,20 @@ pub fn encode_odometry(t: i64, m: &Odometry) -> Vec<u8> {
     w.finish()
 }
 
+/// Encodes a `sensor_msgs/msg/NavSatFix` as CDR.
+pub fn encode_nav_sat_fix(t: i64, m: &NavSatFix) -> Vec<u8> {
+    let mut w = CdrWriter::new();
+    w.header(t, &m.frame_id);
+    w.u8(m.status as u8);
+    w.u16(m.service);
+    w.f64(m.latitude);
+    w.f64(m.longitude);
+    w.f64(m.altitude);
+    put_f64s(&mut w, &m.position_covariance);
+    w.u8(m.position_covariance_type);
+    w.finish()
+}
+
 /// Encodes a `tf2_msgs/msg/TFMessage` as CDR.
 pub fn encode_tf(transforms: &[Transform]) -> Vec<u8> {
     let mut w = CdrWriter::new();
@@ -242,7 +280,7 @@ const VECTOR3_DEFS: &str = "MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfl
 const QUATERNION_DEFS: &str =
     "MSG: geometry_msgs/Quaternion\nfloat64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n";
 
-/// The `ros2msg` schema text (with dependencies) of one of the four types.
+/// The `ros2msg` schema text (with dependencies) of one of the types above.
 pub fn schema_text(type_name: &str) -> Option<String> {
     let dep = |parts: &[&str]| -> String {
         parts
@@ -290,6 +328,16 @@ pub fn schema_text(type_name: &str) -> Option<String> {
                  geometry_msgs/Quaternion rotation\n",
                 VECTOR3_DEFS,
                 QUATERNION_DEFS,
+            ])
+        ),
+        NAV_SAT_FIX => format!(
+            "std_msgs/Header header\nsensor_msgs/NavSatStatus status\nfloat64 latitude\n\
+             float64 longitude\nfloat64 altitude\nfloat64[9] position_covariance\n\
+             uint8 position_covariance_type\n{}",
+            dep(&[
+                HEADER_DEFS,
+                TIME_DEFS,
+                "MSG: sensor_msgs/NavSatStatus\nint8 status\nuint16 service\n",
             ])
         ),
         _ => return None,

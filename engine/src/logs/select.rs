@@ -21,6 +21,8 @@ pub struct SelectOptions {
     pub imu_topic: Option<String>,
     /// Odometry topic to use; default the first odometry stream.
     pub odom_topic: Option<String>,
+    /// GNSS fix topic to use; default the first `NavSatFix` stream.
+    pub gps_topic: Option<String>,
     /// Messages are reordered by time within this window, seconds.
     pub reorder_window_s: f64,
 }
@@ -31,6 +33,7 @@ impl Default for SelectOptions {
             scan_topic: None,
             imu_topic: None,
             odom_topic: None,
+            gps_topic: None,
             reorder_window_s: 0.5,
         }
     }
@@ -125,6 +128,7 @@ impl<'a> Selection<'a> {
             StreamKind::Scan => &self.options.scan_topic,
             StreamKind::Imu => &self.options.imu_topic,
             StreamKind::Odometry => &self.options.odom_topic,
+            StreamKind::NavSatFix => &self.options.gps_topic,
         };
         match requested {
             Some(topic) => {
@@ -194,6 +198,7 @@ impl<'a> Selection<'a> {
             (StreamKind::Scan, &self.options.scan_topic),
             (StreamKind::Imu, &self.options.imu_topic),
             (StreamKind::Odometry, &self.options.odom_topic),
+            (StreamKind::NavSatFix, &self.options.gps_topic),
         ] {
             if let Some(topic) = topic {
                 if !self.chosen.contains_key(&kind) {

@@ -17,6 +17,10 @@ pub struct WireError {
 
 /// Reading primitive fields in one wire encoding.
 pub trait WireRead {
+    /// Reads a `uint8` (also `int8`, reinterpreted by the caller).
+    fn u8(&mut self) -> Result<u8, WireError>;
+    /// Reads a `uint16`.
+    fn u16(&mut self) -> Result<u16, WireError>;
     /// Reads a `uint32`.
     fn u32(&mut self) -> Result<u32, WireError>;
     /// Reads an `int32`.
@@ -121,6 +125,12 @@ impl<'a> Ros1Reader<'a> {
 }
 
 impl WireRead for Ros1Reader<'_> {
+    fn u8(&mut self) -> Result<u8, WireError> {
+        Ok(self.cur.array::<1>()?[0])
+    }
+    fn u16(&mut self) -> Result<u16, WireError> {
+        Ok(u16::from_le_bytes(self.cur.array()?))
+    }
     fn u32(&mut self) -> Result<u32, WireError> {
         Ok(u32::from_le_bytes(self.cur.array()?))
     }
@@ -201,6 +211,12 @@ impl<'a> CdrReader<'a> {
 }
 
 impl WireRead for CdrReader<'_> {
+    fn u8(&mut self) -> Result<u8, WireError> {
+        Ok(self.word::<1>()?[0])
+    }
+    fn u16(&mut self) -> Result<u16, WireError> {
+        Ok(u16::from_le_bytes(self.word()?))
+    }
     fn u32(&mut self) -> Result<u32, WireError> {
         Ok(u32::from_le_bytes(self.word()?))
     }
@@ -258,6 +274,15 @@ impl CdrWriter {
         self.buf.resize(self.buf.len() + pad, 0);
     }
 
+    /// Writes a `uint8`.
+    pub fn u8(&mut self, v: u8) {
+        self.buf.push(v);
+    }
+    /// Writes a `uint16`.
+    pub fn u16(&mut self, v: u16) {
+        self.align(2);
+        self.buf.extend_from_slice(&v.to_le_bytes());
+    }
     /// Writes a `uint32`.
     pub fn u32(&mut self, v: u32) {
         self.align(4);

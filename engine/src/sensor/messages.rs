@@ -168,6 +168,35 @@ impl Odometry {
     }
 }
 
+/// A GNSS fix (ROS `sensor_msgs/NavSatFix`). Used as a reference track for
+/// evaluating the fusion filters, not as a SLAM input.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct NavSatFix {
+    /// The sensor's frame.
+    pub frame_id: String,
+    /// Fix status: −1 no fix, 0 fix, 1 SBAS, 2 GBAS.
+    pub status: i8,
+    /// Which constellations were used (bit mask).
+    pub service: u16,
+    /// Latitude, degrees.
+    pub latitude: f64,
+    /// Longitude, degrees.
+    pub longitude: f64,
+    /// Altitude above the WGS 84 ellipsoid, metres.
+    pub altitude: f64,
+    /// Row-major 3×3 ENU covariance of the position, m².
+    pub position_covariance: [f64; 9],
+    /// 0 unknown, 1 approximated, 2 diagonal known, 3 known.
+    pub position_covariance_type: u8,
+}
+
+impl NavSatFix {
+    /// True when the receiver reports a fix with finite coordinates.
+    pub fn has_fix(&self) -> bool {
+        self.status >= 0 && self.latitude.is_finite() && self.longitude.is_finite()
+    }
+}
+
 /// A rigid transform between two frames (ROS `geometry_msgs/TransformStamped`).
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Transform {

@@ -2,6 +2,7 @@
 //! from Cartographer's `trajectory_builder_2d.lua` and `pose_graph.lua`,
 //! any field overridable from a TOML file.
 
+use crate::fusion::ukf::UkfConfig;
 use crate::graph::pose_graph::PoseGraphConfig;
 use crate::grid::submaps::SubmapsConfig;
 use crate::logs::select::SelectOptions;
@@ -100,6 +101,9 @@ pub struct SlamConfig {
     pub local: LocalSlamConfig,
     /// Global SLAM.
     pub pose_graph: PoseGraphConfig,
+    /// The (adaptive) UKF of IMU and wheel odometry: used by the `ukf` and
+    /// `aukf` motion models, `mapwright fuse` and `mapwright simulate`.
+    pub fusion: UkfConfig,
 }
 
 impl SlamConfig {
@@ -162,6 +166,6 @@ impl SlamConfig {
         if !(1..=12).contains(&depth) {
             return Err(format!("branch_and_bound_depth must be 1..=12, is {depth}"));
         }
-        Ok(())
+        self.fusion.validate().map_err(|e| format!("fusion: {e}"))
     }
 }

@@ -184,7 +184,7 @@ impl Slam {
                     }
                 }
             }
-            MessageData::Transforms { .. } | MessageData::Other(_) => {}
+            MessageData::Transforms { .. } | MessageData::NavSatFix(_) | MessageData::Other(_) => {}
         }
         self.forward_graph_events(sink);
     }

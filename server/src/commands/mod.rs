@@ -5,11 +5,13 @@ pub mod convert;
 pub mod eval;
 pub mod info;
 pub mod run;
+pub mod simulate;
 
 use std::path::Path;
 
 use anyhow::Context;
 use mapwright_engine::logs::{self, LogReader};
+use mapwright_engine::slam::SlamConfig;
 
 /// Opens a log file (or standard input for `-`) with format detection.
 pub fn open_log(path: &Path) -> anyhow::Result<Box<dyn LogReader>> {
@@ -35,4 +37,14 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
     tmp.persist(path)
         .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
+}
+
+/// The configuration: defaults, overridden by a TOML file if given.
+pub fn load_config_file(path: Option<&Path>) -> anyhow::Result<SlamConfig> {
+    let Some(p) = path else {
+        return Ok(SlamConfig::default());
+    };
+    let text =
+        std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
+    SlamConfig::from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))
 }

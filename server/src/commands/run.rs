@@ -68,14 +68,7 @@ pub struct Summary {
 
 /// Loads the configuration: defaults, then the file, then the flags.
 pub fn load_config(args: &Args) -> anyhow::Result<SlamConfig> {
-    let mut config = match &args.config {
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("cannot read {}", p.display()))?;
-            SlamConfig::from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
-        }
-        None => SlamConfig::default(),
-    };
+    let mut config = super::load_config_file(args.config.as_deref())?;
     config.mode = args.mode;
     for (slot, v) in [
         (&mut config.input.scan_topic, &args.scan_topic),

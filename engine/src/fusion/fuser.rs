@@ -1,0 +1,305 @@
+//! Drives an estimator from time-stamped IMU, wheel odometry and pose
+//! messages: the one place where sensor timing, the gyro axis and odometry
+//! differencing are handled, shared by `mapwright fuse`, the simulator and
+//! the SLAM motion model.
+//!
+//! - The yaw rate is the gyro's angular velocity projected on the "up" axis,
+//!   estimated as the mean accelerometer direction; this needs no IMU
+//!   mounting transform (the Husky bag has none) and holds for a robot that
+//!   is level on average.
+//! - Wheel odometry poses are differenced into forward speed and yaw rate
+//!   over the interval between two messages, so CARMEN `ODOM` lines and ROS
+//!   `nav_msgs/Odometry` go through the same path.
+//! - `odom` (plain fusion, the traditional method) integrates the odometry
+//!   distance along the gyro heading (the odometry heading when there is no
+//!   IMU); `ukf` and `aukf` are the filters of [`super::ukf`].
+
+use super::ukf::{Ukf, UkfConfig, UpdateDiagnostics};
+use crate::geometry::{Rigid2, normalize_angle, xyt};
+use crate::sensor::{Imu, Odometry, Pose2};
+
+/// Which estimator a [`Fuser`] runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FilterKind {
+    /// Plain fusion: odometry distance along the gyro heading.
+    Odom,
+    /// The unscented Kalman filter.
+    Ukf,
+    /// The adaptive unscented Kalman filter.
+    Aukf,
+}
+
+impl FilterKind {
+    /// All kinds, in table order.
+    pub const ALL: [FilterKind; 3] = [Self::Odom, Self::Ukf, Self::Aukf];
+
+    /// The name used on the command line and in JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Odom => "odom",
+            Self::Ukf => "ukf",
+            Self::Aukf => "aukf",
+        }
+    }
+}
+
+impl std::str::FromStr for FilterKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| format!("unknown filter '{s}' (odom, ukf or aukf)"))
+    }
+}
+
+/// A gyro sample older than this is not used to predict, ns.
+const GYRO_STALE_NS: i64 = 500_000_000;
+/// Odometry intervals longer than this are not differenced (a gap), ns.
+const ODOM_GAP_NS: i64 = 1_000_000_000;
+/// Predictions are split into steps no longer than this, s.
+const MAX_STEP_S: f64 = 0.1;
+
+#[derive(Debug, Clone)]
+enum Estimator {
+    DeadReckoning { x: f64, y: f64, theta: f64 },
+    Filter(Box<Ukf>),
+}
+
+/// Fuses IMU and wheel odometry (and optionally matched poses) over time.
+#[derive(Debug, Clone)]
+pub struct Fuser {
+    estimator: Estimator,
+    /// Time of the current estimate, ns.
+    time_ns: Option<i64>,
+    /// Last yaw rate from the gyro.
+    gyro: Option<(i64, f64)>,
+    /// Sum of accelerometer readings: its direction is "up".
+    accel_sum: [f64; 3],
+    /// Last odometry pose.
+    odom: Option<(i64, Rigid2)>,
+}
+
+impl Fuser {
+    /// A fuser at the origin. `config` is used by `ukf` (its `adaptive` is
+    /// ignored) and `aukf` (its `adaptive`, or the defaults if `None`).
+    pub fn new(kind: FilterKind, config: &UkfConfig) -> Self {
+        let estimator = match kind {
+            FilterKind::Odom => Estimator::DeadReckoning {
+                x: 0.0,
+                y: 0.0,
+                theta: 0.0,
+            },
+            FilterKind::Ukf => Estimator::Filter(Box::new(Ukf::new(UkfConfig {
+                adaptive: None,
+                ..config.clone()
+            }))),
+            FilterKind::Aukf => Estimator::Filter(Box::new(Ukf::new(UkfConfig {
+                adaptive: Some(config.adaptive.clone().unwrap_or_default()),
+                ..config.clone()
+            }))),
+        };
+        Self {
+            estimator,
+            time_ns: None,
+            gyro: None,
+            accel_sum: [0.0; 3],
+            odom: None,
+        }
+    }
+
+    /// The filter, for `ukf` and `aukf`.
+    pub fn filter(&self) -> Option<&Ukf> {
+        match &self.estimator {
+            Estimator::Filter(f) => Some(f),
+            Estimator::DeadReckoning { .. } => None,
+        }
+    }
+
+    /// The pose estimate at the time of the last message.
+    pub fn pose(&self) -> Pose2 {
+        match &self.estimator {
+            Estimator::DeadReckoning { x, y, theta } => Pose2 {
+                x: *x,
+                y: *y,
+                theta: *theta,
+            },
+            Estimator::Filter(f) => {
+                let s = f.state();
+                Pose2 {
+                    x: s[0],
+                    y: s[1],
+                    theta: s[2],
+                }
+            }
+        }
+    }
+
+    /// The pose predicted at `time_ns` (the fuser itself is not advanced).
+    pub fn pose_at(&self, time_ns: i64) -> Pose2 {
+        let mut ahead = self.clone();
+        ahead.advance(time_ns);
+        ahead.pose()
+    }
+
+    /// Time of the estimate, ns.
+    pub fn time_ns(&self) -> Option<i64> {
+        self.time_ns
+    }
+
+    /// Feeds an IMU message: its yaw rate about the estimated up axis.
+    pub fn add_imu(&mut self, time_ns: i64, imu: &Imu) {
+        let a = &imu.linear_acceleration;
+        let w = &imu.angular_velocity;
+        if ![a.x, a.y, a.z, w.x, w.y, w.z].iter().all(|v| v.is_finite()) {
+            return;
+        }
+        for (s, v) in self.accel_sum.iter_mut().zip([a.x, a.y, a.z]) {
+            *s += v;
+        }
+        let [ux, uy, uz] = self.accel_sum;
+        let norm = (ux * ux + uy * uy + uz * uz).sqrt();
+        // No usable accelerometer (all zero): assume the IMU's z is up.
+        let rate = if norm > 1e-6 {
+            (w.x * ux + w.y * uy + w.z * uz) / norm
+        } else {
+            w.z
+        };
+        self.add_yaw_rate(time_ns, rate);
+    }
+
+    /// Feeds a yaw rate about the vertical, rad/s.
+    pub fn add_yaw_rate(&mut self, time_ns: i64, rate: f64) {
+        if !rate.is_finite() || self.gyro.is_some_and(|(t, _)| time_ns <= t) {
+            return;
+        }
+        self.advance(time_ns);
+        self.gyro = Some((time_ns, rate));
+    }
+
+    /// Feeds a wheel odometry message (its pose is differenced).
+    pub fn add_odometry(&mut self, time_ns: i64, odom: &Odometry) -> Option<UpdateDiagnostics> {
+        self.add_odometry_pose(time_ns, odom.pose2())
+    }
+
+    /// Feeds a wheel odometry pose; returns the filter's update diagnostics.
+    pub fn add_odometry_pose(&mut self, time_ns: i64, pose: Pose2) -> Option<UpdateDiagnostics> {
+        if !(pose.x.is_finite() && pose.y.is_finite() && pose.theta.is_finite()) {
+            return None;
+        }
+        let current: Rigid2 = pose.into();
+        let previous = self.odom.replace((time_ns, current));
+        let (t0, p0) = previous?;
+        let dt_ns = time_ns - t0;
+        if dt_ns <= 0 || dt_ns > ODOM_GAP_NS {
+            return None;
+        }
+        let dt = dt_ns as f64 * 1e-9;
+        let (dx, _, dtheta) = xyt(&(p0.inverse() * current));
+        self.advance(time_ns);
+        let gyro = self.gyro_at(time_ns);
+        match &mut self.estimator {
+            Estimator::DeadReckoning { x, y, theta } => {
+                // The heading halfway through the interval; without a gyro
+                // the heading comes from the odometry.
+                let mid = match gyro {
+                    Some(rate) => *theta - 0.5 * rate * dt,
+                    None => *theta + 0.5 * dtheta,
+                };
+                *x += dx * mid.cos();
+                *y += dx * mid.sin();
+                if gyro.is_none() {
+                    *theta = normalize_angle(*theta + dtheta);
+                }
+                None
+            }
+            Estimator::Filter(f) => f.update_odometry(dx / dt, dtheta / dt),
+        }
+    }
+
+    /// Feeds an absolute pose (a scan match); dead reckoning adopts it.
+    pub fn add_pose(&mut self, time_ns: i64, pose: &Rigid2) -> Option<UpdateDiagnostics> {
+        self.advance(time_ns);
+        let (px, py, pt) = xyt(pose);
+        match &mut self.estimator {
+            Estimator::DeadReckoning { x, y, theta } => {
+                (*x, *y, *theta) = (px, py, pt);
+                None
+            }
+            Estimator::Filter(f) => f.update_pose(px, py, pt),
+        }
+    }
+
+    /// Sets the pose without a measurement (the start of a trajectory).
+    pub fn set_pose(&mut self, time_ns: i64, pose: &Rigid2) {
+        self.time_ns = Some(self.time_ns.map_or(time_ns, |t| t.max(time_ns)));
+        let (px, py, pt) = xyt(pose);
+        match &mut self.estimator {
+            Estimator::DeadReckoning { x, y, theta } => (*x, *y, *theta) = (px, py, pt),
+            Estimator::Filter(f) => f.set_pose(px, py, pt),
+        }
+    }
+
+    fn gyro_at(&self, time_ns: i64) -> Option<f64> {
+        self.gyro
+            .filter(|&(t, _)| time_ns - t <= GYRO_STALE_NS)
+            .map(|(_, r)| r)
+    }
+
+    /// Predicts the estimate forward to `time_ns` with the last gyro rate.
+    fn advance(&mut self, time_ns: i64) {
+        let Some(t0) = self.time_ns else {
+            self.time_ns = Some(time_ns);
+            return;
+        };
+        if time_ns <= t0 {
+            return;
+        }
+        let gyro = self.gyro_at(t0);
+        let total = (time_ns - t0) as f64 * 1e-9;
+        let steps = (total / MAX_STEP_S).ceil().max(1.0);
+        let dt = total / steps;
+        match &mut self.estimator {
+            Estimator::DeadReckoning { theta, .. } => {
+                if let Some(rate) = gyro {
+                    *theta = normalize_angle(*theta + rate * total);
+                }
+            }
+            Estimator::Filter(f) => {
+                for _ in 0..steps as usize {
+                    f.predict(dt, gyro);
+                }
+            }
+        }
+        self.time_ns = Some(time_ns);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_kind_follows_clean_odometry_on_a_circle() {
+        for kind in FilterKind::ALL {
+            let mut f = Fuser::new(kind, &UkfConfig::default());
+            // 1 m/s on a circle of radius 5 m: ω = 0.2 rad/s, 31.4 s around.
+            for i in 0..=3142 {
+                let t = i64::from(i) * 10_000_000;
+                f.add_yaw_rate(t, 0.2);
+                if i % 5 == 0 {
+                    let a = 0.2 * t as f64 * 1e-9;
+                    let pose = Pose2 {
+                        x: 5.0 * a.sin(),
+                        y: 5.0 - 5.0 * a.cos(),
+                        theta: a,
+                    };
+                    f.add_odometry_pose(t, pose);
+                }
+            }
+            let p = f.pose();
+            assert!(p.x.hypot(p.y) < 0.1, "{kind:?} {p:?}");
+        }
+    }
+}

@@ -1,0 +1,518 @@
+//! The unscented Kalman filter of IMU and wheel odometry, and its adaptive
+//! variant (ALGORITHM.md §4, paper §III.A).
+//!
+//! State `X = [x, y, θ, v, ω, b_g]`: planar pose, forward speed, yaw rate and
+//! gyro bias. The gyro drives the prediction (a unicycle, ω = ω_gyro − b_g);
+//! wheel odometry (forward speed, yaw rate) and scan-matched poses are
+//! measurements. The step order follows filterpy's `UnscentedKalmanFilter`
+//! exactly (the update reuses the sigma points the prediction propagated), so
+//! a committed filterpy run checks this code to 1e-9.
+//!
+//! The adaptive filter adds two things, both off in the plain `ukf`:
+//! - a χ² gate on the normalised innovation squared: for an update above the
+//!   bound the measurement noise is inflated, for that update only, until
+//!   the NIS equals the bound (a Huber-like weight; a measurement the
+//!   prediction alone contradicts is in effect rejected), so a wheel-slip
+//!   burst cannot drag the state while the growing prediction uncertainty
+//!   lets a genuine change back in;
+//! - Sage–Husa estimation of the measurement noise Ψ (= R) and process noise
+//!   Φ (= Q) with forgetting factor φ, from updates that passed the gate,
+//!   clamped to [min_scale, max_scale] × their configured values:
+//!   Ψ ← (1−φ)Ψ + φ(ννᵀ − P_zz + Ψ) and Φ ← (1−φ)Φ + φ(Kννᵀ Kᵀ − K S Kᵀ + Φ),
+//!   both diagonal. The Φ estimate subtracts K S Kᵀ, what Kννᵀ Kᵀ averages to
+//!   when Φ is right, just as the Ψ one subtracts P_zz; without it (the
+//!   paper's eq. 19 as printed) Φ only grows, and on data that fits the model
+//!   the adaptive filter loses to the plain one. Φ is a rate (per second) and
+//!   the estimate is divided by the time since the last update.
+
+use nalgebra::{SMatrix, SVector};
+
+use super::unscented::{self, AngleMask, SigmaParams, Weights};
+use crate::geometry::normalize_angle;
+
+/// State dimension.
+pub const N: usize = 6;
+/// The state vector `[x, y, θ, v, ω, b_g]`.
+pub type State = SVector<f64, N>;
+/// A state covariance.
+pub type Cov = SMatrix<f64, N, N>;
+
+const STATE_ANGLES: AngleMask<N> = [false, false, true, false, false, false];
+
+/// Noise and adaptation settings of the filter. Standard deviations are
+/// given per √s for process noise (a random walk), per sample otherwise.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct UkfConfig {
+    /// Sigma-point parameters.
+    pub sigma: SigmaParams,
+    /// Process noise densities of `[x, y, θ, v, ω, b_g]`, std per √s.
+    pub process_std: [f64; N],
+    /// Wheel odometry noise `[v m/s, ω rad/s]`, std.
+    pub odometry_std: [f64; 2],
+    /// Scan-matched pose noise `[x m, y m, θ rad]`, std.
+    pub pose_std: [f64; 3],
+    /// Initial uncertainty of `[x, y, θ, v, ω, b_g]`, std.
+    pub initial_std: [f64; N],
+    /// Adaptation; `None` is the plain UKF.
+    pub adaptive: Option<AdaptiveConfig>,
+}
+
+impl Default for UkfConfig {
+    fn default() -> Self {
+        Self {
+            sigma: SigmaParams::default(),
+            // Position and heading move only through v and ω; their own
+            // noise is small. v changes as the robot accelerates (0.2 m/s
+            // per √s), ω as it turns; a calibrated gyro's bias drifts
+            // slowly.
+            process_std: [0.001, 0.001, 0.001, 0.2, 0.1, 0.0002],
+            odometry_std: [0.05, 0.05],
+            pose_std: [0.02, 0.02, 0.01],
+            initial_std: [1e-3, 1e-3, 1e-3, 1.0, 0.5, 0.01],
+            adaptive: None,
+        }
+    }
+}
+
+/// The adaptive terms of the AUKF.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AdaptiveConfig {
+    /// Sage–Husa forgetting factor φ of the measurement noise Ψ, in [0, 1);
+    /// 0 turns its estimation off.
+    pub forgetting: f64,
+    /// Forgetting factor of the process noise Φ, in [0, 1); 0 (the default)
+    /// turns its estimation off. One update says little about Φ, so the
+    /// estimate is noisy: in the simulator it helps against a drifting gyro
+    /// bias but costs accuracy when the model is right.
+    pub process_forgetting: f64,
+    /// Probability of the χ² gate on the NIS; `None` turns gating off.
+    pub gate_probability: Option<f64>,
+    /// Lower clamp of an adapted noise variance, × its configured value.
+    pub min_scale: f64,
+    /// Upper clamp of an adapted noise variance, × its configured value.
+    pub max_scale: f64,
+}
+
+impl Default for AdaptiveConfig {
+    fn default() -> Self {
+        Self {
+            forgetting: 0.03,
+            process_forgetting: 0.0,
+            gate_probability: Some(0.95),
+            min_scale: 0.1,
+            max_scale: 100.0,
+        }
+    }
+}
+
+impl UkfConfig {
+    /// The adaptive filter with its defaults.
+    pub fn aukf() -> Self {
+        Self {
+            adaptive: Some(AdaptiveConfig::default()),
+            ..Self::default()
+        }
+    }
+
+    /// Checks ranges; the error names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = |name: &str, v: &[f64]| {
+            if v.iter().all(|x| x.is_finite() && *x > 0.0) {
+                Ok(())
+            } else {
+                Err(format!("{name} must be finite and > 0, got {v:?}"))
+            }
+        };
+        positive("process_std", &self.process_std)?;
+        positive("odometry_std", &self.odometry_std)?;
+        positive("pose_std", &self.pose_std)?;
+        positive("initial_std", &self.initial_std)?;
+        let s = &self.sigma;
+        if !(s.alpha > 0.0 && s.alpha <= 1.0 && s.beta >= 0.0 && s.kappa >= 0.0) {
+            return Err(format!(
+                "sigma: need 0 < alpha ≤ 1, beta ≥ 0, kappa ≥ 0, got {s:?}"
+            ));
+        }
+        if let Some(a) = &self.adaptive {
+            for (name, phi) in [
+                ("forgetting", a.forgetting),
+                ("process_forgetting", a.process_forgetting),
+            ] {
+                if !(0.0..1.0).contains(&phi) {
+                    return Err(format!("adaptive.{name} must be in [0, 1), got {phi}"));
+                }
+            }
+            if let Some(p) = a.gate_probability {
+                if !(0.5..1.0).contains(&p) {
+                    return Err(format!(
+                        "adaptive.gate_probability must be in [0.5, 1), got {p}"
+                    ));
+                }
+            }
+            if !(a.min_scale > 0.0 && a.min_scale <= 1.0 && a.max_scale >= 1.0) {
+                return Err("adaptive: need 0 < min_scale ≤ 1 ≤ max_scale".into());
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What one measurement update did, for plots and CSV.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct UpdateDiagnostics {
+    /// Which measurement: `"odometry"` or `"pose"`.
+    pub sensor: &'static str,
+    /// Innovation ν = z − ẑ.
+    pub innovation: Vec<f64>,
+    /// Normalised innovation squared νᵀ S⁻¹ ν (before any inflation).
+    pub nis: f64,
+    /// The χ² bound the NIS was gated against, if gating is on.
+    pub nis_bound: Option<f64>,
+    /// True if the gate fired and the noise was inflated.
+    pub gated: bool,
+    /// Process noise variance rates diag(Φ), per second.
+    pub q_diag: [f64; N],
+    /// Measurement noise variances diag(Ψ) of this sensor.
+    pub r_diag: Vec<f64>,
+    /// State covariance diagonal after the update.
+    pub p_diag: [f64; N],
+}
+
+/// The (adaptive) unscented Kalman filter.
+#[derive(Debug, Clone)]
+pub struct Ukf {
+    config: UkfConfig,
+    weights: Weights,
+    x: State,
+    p: Cov,
+    /// Process noise variance rates (diag Φ per second).
+    q_rate: State,
+    /// Measurement noise variances (diag Ψ).
+    r_odometry: SVector<f64, 2>,
+    r_pose: SVector<f64, 3>,
+    /// Sigma points propagated by the last prediction, for the update.
+    sigmas: Option<Vec<State>>,
+    /// Seconds predicted since the last update (scales the Q estimate).
+    since_update_s: f64,
+}
+
+fn squares<const M: usize>(std: &[f64; M]) -> SVector<f64, M> {
+    SVector::from_fn(|i, _| std[i] * std[i])
+}
+
+/// The unicycle process model driven by the gyro (or by ω when `gyro` is None).
+pub fn process(s: &State, dt: f64, gyro: Option<f64>) -> State {
+    let omega = gyro.map_or(s[4], |g| g - s[5]);
+    let mid = s[2] + 0.5 * omega * dt;
+    State::from([
+        s[0] + s[3] * dt * mid.cos(),
+        s[1] + s[3] * dt * mid.sin(),
+        s[2] + omega * dt,
+        s[3],
+        omega,
+        s[5],
+    ])
+}
+
+impl Ukf {
+    /// A filter at rest at the origin.
+    pub fn new(config: UkfConfig) -> Self {
+        let p = Cov::from_diagonal(&squares(&config.initial_std));
+        Self {
+            weights: config.sigma.weights(N),
+            x: State::zeros(),
+            p,
+            q_rate: squares(&config.process_std),
+            r_odometry: squares(&config.odometry_std),
+            r_pose: squares(&config.pose_std),
+            sigmas: None,
+            since_update_s: 0.0,
+            config,
+        }
+    }
+
+    /// The state estimate.
+    pub fn state(&self) -> &State {
+        &self.x
+    }
+
+    /// The state covariance.
+    pub fn covariance(&self) -> &Cov {
+        &self.p
+    }
+
+    /// Sets the pose part of the state (and forgets propagated sigma points).
+    pub fn set_pose(&mut self, x: f64, y: f64, theta: f64) {
+        self.x[0] = x;
+        self.x[1] = y;
+        self.x[2] = normalize_angle(theta);
+        self.sigmas = None;
+    }
+
+    /// Advances the state by `dt` seconds; `gyro` is the measured yaw rate.
+    pub fn predict(&mut self, dt: f64, gyro: Option<f64>) {
+        let points = self.sigma_points();
+        let moved: Vec<State> = points.iter().map(|s| process(s, dt, gyro)).collect();
+        let q = Cov::from_diagonal(&(self.q_rate * dt));
+        let (x, p) = unscented::transform(&moved, &self.weights, &q, &STATE_ANGLES);
+        self.x = x;
+        self.p = p;
+        self.sigmas = Some(moved);
+        self.since_update_s += dt;
+    }
+
+    /// Updates with wheel odometry: forward speed and yaw rate.
+    pub fn update_odometry(&mut self, v: f64, omega: f64) -> Option<UpdateDiagnostics> {
+        let noise = (self.r_odometry, squares(&self.config.odometry_std));
+        let z = SVector::<f64, 2>::new(v, omega);
+        let (d, r) = self.update("odometry", &z, noise, [false; 2], |s| {
+            SVector::<f64, 2>::new(s[3], s[4])
+        })?;
+        self.r_odometry = r;
+        Some(d)
+    }
+
+    /// Updates with a scan-matched pose.
+    pub fn update_pose(&mut self, x: f64, y: f64, theta: f64) -> Option<UpdateDiagnostics> {
+        let noise = (self.r_pose, squares(&self.config.pose_std));
+        let z = SVector::<f64, 3>::new(x, y, theta);
+        let (d, r) = self.update("pose", &z, noise, [false, false, true], |s| {
+            SVector::<f64, 3>::new(s[0], s[1], s[2])
+        })?;
+        self.r_pose = r;
+        Some(d)
+    }
+
+    /// Sigma points of the current estimate; repairs P if it lost definiteness.
+    fn sigma_points(&mut self) -> Vec<State> {
+        let mut jitter = 1e-12 * (self.p.trace() / N as f64).max(1e-12);
+        loop {
+            if let Some(points) = unscented::sigma_points(&self.x, &self.p, &self.weights) {
+                return points;
+            }
+            // Rounding can leave a tiny negative eigenvalue; lift the
+            // diagonal until the factorisation succeeds.
+            self.p += Cov::identity() * jitter;
+            jitter *= 10.0;
+            if !jitter.is_finite() || jitter > 1e6 {
+                self.p = Cov::from_diagonal(&squares(&self.config.initial_std));
+            }
+        }
+    }
+
+    /// The measurement update with model `h` and noise `(current, nominal)`
+    /// variances; returns the diagnostics and the (possibly adapted)
+    /// measurement noise. `None` if S is singular.
+    fn update<const M: usize>(
+        &mut self,
+        sensor: &'static str,
+        z: &SVector<f64, M>,
+        (r_diag, nominal_r): (SVector<f64, M>, SVector<f64, M>),
+        angles: AngleMask<M>,
+        h: impl Fn(&State) -> SVector<f64, M>,
+    ) -> Option<(UpdateDiagnostics, SVector<f64, M>)> {
+        let sigmas = match self.sigmas.take() {
+            Some(s) => s,
+            None => self.sigma_points(),
+        };
+        let zs: Vec<SVector<f64, M>> = sigmas.iter().map(&h).collect();
+        let (z_pred, pzz) = unscented::transform(&zs, &self.weights, &SMatrix::zeros(), &angles);
+        let mut pxz = SMatrix::<f64, N, M>::zeros();
+        for ((s, zi), &wc) in sigmas.iter().zip(&zs).zip(&self.weights.cov) {
+            let dx = unscented::residual(s, &self.x, &STATE_ANGLES);
+            let dz = unscented::residual(zi, &z_pred, &angles);
+            pxz += dx * dz.transpose() * wc;
+        }
+        let nu = unscented::residual(z, &z_pred, &angles);
+        let r = SMatrix::from_diagonal(&r_diag);
+        let mut s = pzz + r;
+        let nis = nu.dot(&s.cholesky()?.solve(&nu));
+        let adaptive = self.config.adaptive.clone();
+        let bound = adaptive
+            .as_ref()
+            .and_then(|a| a.gate_probability)
+            .map(|p| chi2_quantile(M, p));
+        let gated = bound.is_some_and(|b| nis > b);
+        if let (true, Some(b)) = (gated, bound) {
+            s = pzz + r * inflation(&nu, &pzz, &r, b);
+        }
+        let s_chol = s.cholesky()?;
+        // K = Pxz S⁻¹, computed as (S⁻¹ Pxzᵀ)ᵀ since S is symmetric.
+        let k = s_chol.solve(&pxz.transpose()).transpose();
+        let dx = k * nu;
+        self.x += dx;
+        self.x[2] = normalize_angle(self.x[2]);
+        self.p -= k * s * k.transpose();
+        self.p = (self.p + self.p.transpose()) * 0.5;
+
+        let mut r_diag = r_diag;
+        if let Some(a) = adaptive.filter(|_| !gated) {
+            let phi = a.forgetting;
+            for i in (0..M).filter(|_| phi > 0.0) {
+                let est = nu[i] * nu[i] - pzz[(i, i)];
+                let v = (1.0 - phi) * r_diag[i] + phi * est;
+                r_diag[i] = v.clamp(nominal_r[i] * a.min_scale, nominal_r[i] * a.max_scale);
+            }
+            let phi_q = a.process_forgetting;
+            if self.since_update_s > 0.0 && phi_q > 0.0 {
+                let nominal_q = squares(&self.config.process_std);
+                // K S Kᵀ is what K ν νᵀ Kᵀ averages to when Φ is right.
+                let expected = k * s * k.transpose();
+                for i in 0..N {
+                    let est =
+                        self.q_rate[i] + (dx[i] * dx[i] - expected[(i, i)]) / self.since_update_s;
+                    let v = (1.0 - phi_q) * self.q_rate[i] + phi_q * est;
+                    self.q_rate[i] =
+                        v.clamp(nominal_q[i] * a.min_scale, nominal_q[i] * a.max_scale);
+                }
+            }
+        }
+        self.since_update_s = 0.0;
+        Some((
+            UpdateDiagnostics {
+                sensor,
+                innovation: nu.as_slice().to_vec(),
+                nis,
+                nis_bound: bound,
+                gated,
+                q_diag: self.q_rate.into(),
+                r_diag: r_diag.as_slice().to_vec(),
+                p_diag: self.p.diagonal().into(),
+            },
+            r_diag,
+        ))
+    }
+}
+
+/// The factor c ≥ 1 for which the innovation's NIS with noise c·R equals
+/// `bound`, found by bisection on log c; the largest factor tried (10⁶, a
+/// rejection in effect) when even that does not bring it down, as when the
+/// prediction alone is inconsistent with the measurement.
+fn inflation<const M: usize>(
+    nu: &SVector<f64, M>,
+    pzz: &SMatrix<f64, M, M>,
+    r: &SMatrix<f64, M, M>,
+    bound: f64,
+) -> f64 {
+    const MAX_LOG10: f64 = 6.0;
+    let nis = |log_c: f64| {
+        (pzz + r * 10f64.powf(log_c))
+            .cholesky()
+            .map_or(0.0, |c| nu.dot(&c.solve(nu)))
+    };
+    if nis(MAX_LOG10) > bound {
+        return 10f64.powf(MAX_LOG10);
+    }
+    let (mut lo, mut hi) = (0.0, MAX_LOG10);
+    for _ in 0..30 {
+        let mid = 0.5 * (lo + hi);
+        if nis(mid) > bound {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    10f64.powf(hi)
+}
+
+/// The `p`-quantile of the χ² distribution with `k` ≤ 3 degrees of freedom
+/// (the measurement sizes here), by bisection on its CDF.
+///
+/// ```
+/// use mapwright_engine::fusion::ukf::chi2_quantile;
+/// assert!((chi2_quantile(2, 0.99) - 9.2103).abs() < 1e-3);
+/// ```
+pub fn chi2_quantile(k: usize, p: f64) -> f64 {
+    let cdf = |x: f64| -> f64 {
+        let h = x / 2.0;
+        match k {
+            1 => erf(h.sqrt()),
+            2 => 1.0 - (-h).exp(),
+            _ => erf(h.sqrt()) - (2.0 * x / std::f64::consts::PI).sqrt() * (-h).exp(),
+        }
+    };
+    let (mut lo, mut hi) = (0.0, 200.0);
+    for _ in 0..100 {
+        let mid = 0.5 * (lo + hi);
+        if cdf(mid) < p {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// The error function (Abramowitz & Stegun 7.1.26, |error| < 1.5e-7).
+fn erf(x: f64) -> f64 {
+    let t = 1.0 / (1.0 + 0.327_591_1 * x.abs());
+    let poly = t
+        * (0.254_829_592
+            + t * (-0.284_496_736
+                + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+    let y = 1.0 - poly * (-x * x).exp();
+    if x >= 0.0 { y } else { -y }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn chi2_quantiles_match_tables() {
+        for (k, p, q) in [
+            (1, 0.99, 6.635),
+            (2, 0.99, 9.210),
+            (3, 0.99, 11.345),
+            (2, 0.95, 5.991),
+            (3, 0.999, 16.266),
+        ] {
+            assert!((chi2_quantile(k, p) - q).abs() < 2e-3, "{k} {p}");
+        }
+    }
+
+    #[test]
+    fn odometry_updates_track_a_constant_motion() {
+        let mut f = Ukf::new(UkfConfig::default());
+        for _ in 0..200 {
+            f.predict(0.05, Some(0.1));
+            f.update_odometry(1.0, 0.1).unwrap();
+        }
+        let x = f.state();
+        // 10 s along a circle of radius 10 m: θ = 1 rad.
+        assert!(
+            (x[3] - 1.0).abs() < 1e-3 && (x[2] - 1.0).abs() < 1e-2,
+            "{x}"
+        );
+        assert!((x[0] - 10.0 * 1f64.sin()).abs() < 0.05, "{x}");
+    }
+
+    #[test]
+    fn the_gate_resists_a_slip_burst() {
+        let run = |adaptive: Option<AdaptiveConfig>| {
+            let mut f = Ukf::new(UkfConfig {
+                adaptive,
+                ..UkfConfig::default()
+            });
+            let mut gated = 0;
+            for i in 0..400 {
+                f.predict(0.05, Some(0.0));
+                // A 1 s burst of wheel slip reporting 3× the speed.
+                let v = if (200..220).contains(&i) { 3.0 } else { 1.0 };
+                gated += usize::from(f.update_odometry(v, 0.0).unwrap().gated);
+            }
+            (f.state()[0], gated)
+        };
+        let (x_ukf, g) = run(None);
+        assert_eq!(g, 0);
+        let (x_aukf, g) = run(Some(AdaptiveConfig::default()));
+        assert!(g >= 10, "gate hits {g}");
+        // Truth: 20 m. The plain filter follows the slip, the AUKF not.
+        assert!(
+            (x_aukf - 20.0).abs() < 0.5 * (x_ukf - 20.0).abs(),
+            "{x_aukf} {x_ukf}"
+        );
+    }
+}

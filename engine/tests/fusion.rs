@@ -1,0 +1,150 @@
+//! The fusion filters against independent truth: filterpy's UKF on a
+//! recorded sequence, the plain UKF against the adaptive one with its
+//! adaptive terms off, covariance health over a long run, and the simulator.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use mapwright_engine::fusion::fuser::FilterKind;
+use mapwright_engine::fusion::ukf::{AdaptiveConfig, Ukf, UkfConfig};
+use mapwright_engine::sim::{self, Scenario};
+use serde_json::Value;
+
+fn floats(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}
+
+fn array<const K: usize>(v: &Value) -> [f64; K] {
+    floats(v).try_into().unwrap()
+}
+
+/// filterpy 1.4.5's UnscentedKalmanFilter with MerweScaledSigmaPoints, same
+/// models and noise, made by tests/python/tools/ukf_filterpy_fixture.py.
+#[test]
+fn ukf_matches_filterpy() {
+    let text = std::fs::read_to_string("tests/fixtures/ukf_filterpy.json").unwrap();
+    let fixture: Value = serde_json::from_str(&text).unwrap();
+    let config = UkfConfig {
+        initial_std: array(&fixture["initial_std"]),
+        process_std: array(&fixture["process_std"]),
+        odometry_std: array(&fixture["odometry_std"]),
+        pose_std: array(&fixture["pose_std"]),
+        ..UkfConfig::default()
+    };
+    let mut f = Ukf::new(config);
+    let steps = fixture["steps"].as_array().unwrap();
+    assert!(steps.len() >= 500);
+    let mut worst: f64 = 0.0;
+    for (k, step) in steps.iter().enumerate() {
+        f.predict(step["dt"].as_f64().unwrap(), step["gyro"].as_f64());
+        if let Some(z) = step["odometry"].as_array() {
+            f.update_odometry(z[0].as_f64().unwrap(), z[1].as_f64().unwrap())
+                .unwrap();
+        }
+        if step["pose"].is_array() {
+            let z = floats(&step["pose"]);
+            f.update_pose(z[0], z[1], z[2]).unwrap();
+        }
+        let x = floats(&step["x"]);
+        for (i, (a, b)) in f.state().iter().zip(&x).enumerate() {
+            let d = if i == 2 {
+                mapwright_engine::geometry::normalize_angle(a - b)
+            } else {
+                a - b
+            };
+            worst = worst.max(d.abs());
+            assert!(d.abs() < 1e-9, "step {k}, x[{i}]: {a} vs filterpy {b}");
+        }
+        if step["P"].is_array() {
+            for (i, (a, b)) in f.covariance().iter().zip(floats(&step["P"])).enumerate() {
+                assert!(
+                    (a - b).abs() < 1e-9,
+                    "step {k}, P[{i}]: {a} vs filterpy {b}"
+                );
+            }
+        }
+    }
+    println!("largest state difference from filterpy: {worst:.3e}");
+}
+
+/// Drives a filter through a noisy 100 Hz IMU / 25 Hz odometry / 1 Hz pose
+/// sequence with slips, returning every state and covariance.
+fn drive(config: UkfConfig, seconds: usize) -> (Vec<[f64; 6]>, Ukf) {
+    let mut f = Ukf::new(config);
+    let mut states = Vec::new();
+    let mut seed: u64 = 12345;
+    let mut noise = move || {
+        // A small LCG: deterministic, independent of the filter.
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+    };
+    for k in 0..seconds * 100 {
+        f.predict(0.01, Some(0.3 + 0.02 * noise()));
+        if k % 4 == 0 {
+            let slip = if k % 1000 < 50 { 1.5 } else { 0.0 };
+            f.update_odometry(1.0 + slip + 0.1 * noise(), 0.3 + 0.1 * noise());
+        }
+        if k % 100 == 0 {
+            let s = *f.state();
+            f.update_pose(s[0] + 0.04 * noise(), s[1] + 0.04 * noise(), s[2]);
+        }
+        states.push((*f.state()).into());
+    }
+    (states, f)
+}
+
+#[test]
+fn aukf_with_its_adaptive_terms_off_is_the_ukf_bit_for_bit() {
+    let (plain, _) = drive(UkfConfig::default(), 60);
+    let off = UkfConfig {
+        adaptive: Some(AdaptiveConfig {
+            forgetting: 0.0,
+            process_forgetting: 0.0,
+            gate_probability: None,
+            ..AdaptiveConfig::default()
+        }),
+        ..UkfConfig::default()
+    };
+    let (adaptive_off, _) = drive(off, 60);
+    assert!(plain == adaptive_off, "the states differ");
+    // And the adaptive terms do change something on the same data.
+    let (adaptive, _) = drive(UkfConfig::aukf(), 60);
+    assert!(plain != adaptive);
+}
+
+#[test]
+fn covariance_stays_symmetric_positive_definite_for_an_hour() {
+    let config = UkfConfig {
+        adaptive: Some(AdaptiveConfig {
+            process_forgetting: 0.01,
+            ..AdaptiveConfig::default()
+        }),
+        ..UkfConfig::default()
+    };
+    let (states, f) = drive(config, 3600);
+    assert_eq!(states.len(), 360_000);
+    assert!(states.iter().flatten().all(|v| v.is_finite()));
+    let p = f.covariance();
+    assert!((p - p.transpose()).abs().max() <= 1e-12 * p.abs().max());
+    let eig = p.symmetric_eigen().eigenvalues;
+    assert!(eig.min() > 0.0, "eigenvalues {eig}");
+    assert!(states.iter().all(|s| s[2].abs() <= std::f64::consts::PI));
+}
+
+#[test]
+fn the_adaptive_filter_beats_the_plain_one_under_wheel_slip() {
+    // Four fixed seeds of the simulator; the full table is `mapwright simulate`.
+    let config = UkfConfig::default();
+    let (mut ukf, mut aukf) = (0.0, 0.0);
+    for seed in 0..4 {
+        let e = sim::run(Scenario::Slip, seed, &config);
+        let i = |k| FilterKind::ALL.iter().position(|&x| x == k).unwrap();
+        ukf += e[i(FilterKind::Ukf)].pos_rmse_m;
+        aukf += e[i(FilterKind::Aukf)].pos_rmse_m;
+    }
+    assert!(aukf < 0.8 * ukf, "aukf {aukf:.2} m vs ukf {ukf:.2} m");
+}
