@@ -3,6 +3,8 @@
 //! adaptive terms off, covariance health over a long run, and the simulator.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+
 use mapwright_engine::fusion::fuser::FilterKind;
 use mapwright_engine::fusion::ukf::{AdaptiveConfig, Ukf, UkfConfig};
 use mapwright_engine::sim::{self, Scenario};
@@ -147,4 +149,43 @@ fn the_adaptive_filter_beats_the_plain_one_under_wheel_slip() {
         aukf += e[i(FilterKind::Aukf)].pos_rmse_m;
     }
     assert!(aukf < 0.8 * ukf, "aukf {aukf:.2} m vs ukf {ukf:.2} m");
+}
+
+/// The Husky bag: IMU + skid-steer wheel odometry against its GPS track.
+/// Both filters must beat the raw wheel odometry (whose heading comes from
+/// skidding wheels); the full table is `mapwright fuse --gps-reference`.
+#[test]
+fn husky_filters_beat_raw_wheel_odometry_against_gps() {
+    use mapwright_engine::eval::{ate_rpe, gps};
+    use mapwright_engine::fusion::replay::replay;
+    use mapwright_engine::logs::select::SelectOptions;
+
+    let mut raw_ate = None;
+    for kind in [FilterKind::Ukf, FilterKind::Aukf] {
+        let reader = common::open("ros1-robot-localization-husky/test1.bag");
+        let mut updates = 0;
+        let r = replay(
+            reader,
+            SelectOptions::default(),
+            kind,
+            &UkfConfig::default(),
+            |_, d| {
+                assert!(d.nis.is_finite());
+                updates += 1;
+            },
+        )
+        .unwrap();
+        assert_eq!(r.trajectory.len(), 3952);
+        assert_eq!(updates, 3951);
+        assert_eq!(r.imu_messages, 11865);
+        let reference = gps::local_track(&r.fixes);
+        assert_eq!(reference.len(), 989);
+        let raw = *raw_ate
+            .get_or_insert_with(|| ate_rpe(&r.raw_odometry, &reference).unwrap().ate_rmse_m);
+        let ours = ate_rpe(&r.trajectory, &reference).unwrap().ate_rmse_m;
+        assert!(
+            ours < 0.8 * raw,
+            "{kind:?}: ATE {ours:.2} m vs raw odometry {raw:.2} m"
+        );
+    }
 }

@@ -26,6 +26,8 @@ enum Command {
     Eval(commands::eval::Args),
     /// Run aces, intel and mit-csail and print one table beside Cartographer's figures.
     Bench(commands::bench::Args),
+    /// Fuse IMU and wheel odometry only (no laser) with plain fusion, UKF or AUKF.
+    Fuse(commands::fuse::Args),
     /// The fusion experiment: plain fusion, UKF and AUKF on simulated IMU and odometry.
     Simulate(commands::simulate::Args),
 }
@@ -45,6 +47,7 @@ fn main() -> ExitCode {
         Command::Run(args) => commands::run::run(args),
         Command::Eval(args) => commands::eval::run(args),
         Command::Bench(args) => commands::bench::run(args),
+        Command::Fuse(args) => commands::fuse::run(args),
         Command::Simulate(args) => commands::simulate::run(args),
     };
     match result {

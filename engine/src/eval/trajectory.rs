@@ -12,6 +12,23 @@ use crate::sensor::Quaternion;
 /// Poses by time (ns), in time order.
 pub type Trajectory = Vec<(i64, Rigid2)>;
 
+/// TUM lines for a trajectory (time in seconds with 9 decimals).
+pub fn write_tum(trajectory: &[(i64, Rigid2)]) -> String {
+    use std::fmt::Write;
+    let mut out = String::with_capacity(trajectory.len() * 80);
+    for (t, pose) in trajectory {
+        let q = Quaternion::from_yaw(pose.rotation.angle());
+        let secs = t.div_euclid(1_000_000_000);
+        let nanos = t.rem_euclid(1_000_000_000);
+        let _ = writeln!(
+            out,
+            "{secs}.{nanos:09} {:.6} {:.6} 0 0 0 {:.9} {:.9}",
+            pose.translation.x, pose.translation.y, q.z, q.w
+        );
+    }
+    out
+}
+
 /// Reads a TUM trajectory (`t x y z qx qy qz qw`, `#` comments).
 pub fn read_tum(text: &str) -> Result<Trajectory, String> {
     let mut out = Vec::new();
@@ -69,6 +86,8 @@ pub struct AteRpe {
     pub ate_mean_m: f64,
     /// Largest position error after alignment, m.
     pub ate_max_m: f64,
+    /// Position error at the last matched reference pose after alignment, m.
+    pub final_error_m: f64,
     /// Relative pose error between consecutive reference poses: translation RMSE, m.
     pub rpe_trans_rmse_m: f64,
     /// Relative pose error: rotation RMSE, degrees.
@@ -125,6 +144,7 @@ pub fn ate_rpe(estimate: &[(i64, Rigid2)], reference: &[(i64, Rigid2)]) -> Optio
         ate_rmse_m: (errors.iter().map(|e| e * e).sum::<f64>() / n).sqrt(),
         ate_mean_m: errors.iter().sum::<f64>() / n,
         ate_max_m: errors.iter().copied().fold(0.0, f64::max),
+        final_error_m: errors.last().copied().unwrap_or(0.0),
         rpe_trans_rmse_m: (st / m).sqrt(),
         rpe_rot_rmse_deg: (sr / m).sqrt(),
     })
@@ -213,7 +233,7 @@ mod tests {
             r.ate_rmse_m < 1e-9 && r.rpe_trans_rmse_m < 1e-9 && r.rpe_rot_rmse_deg < 1e-6,
             "{r:?}"
         );
-        let text = crate::slam::pipeline::tum(&traj);
+        let text = write_tum(&traj);
         let back = read_tum(&text).unwrap();
         assert_eq!(back.len(), traj.len());
         assert_eq!(back[7].0, traj[7].0);

@@ -15,7 +15,7 @@
 //!   IMU); `ukf` and `aukf` are the filters of [`super::ukf`].
 
 use super::ukf::{Ukf, UkfConfig, UpdateDiagnostics};
-use crate::geometry::{Rigid2, normalize_angle, xyt};
+use crate::geometry::{Rigid2, normalize_angle, rigid, xyt};
 use crate::sensor::{Imu, Odometry, Pose2};
 
 /// Which estimator a [`Fuser`] runs.
@@ -79,6 +79,13 @@ pub struct Fuser {
     accel_sum: [f64; 3],
     /// Last odometry pose.
     odom: Option<(i64, Rigid2)>,
+    /// The filter's pose is relative to this one (see [`Ukf::rebase`]).
+    anchor: Rigid2,
+    /// Whether an odometry message has set the odometry noise.
+    odometry_noise_set: bool,
+    /// Set by the first absolute pose: from then on the filter's pose is
+    /// observed and is no longer re-anchored.
+    absolute: bool,
 }
 
 impl Fuser {
@@ -106,6 +113,9 @@ impl Fuser {
             gyro: None,
             accel_sum: [0.0; 3],
             odom: None,
+            anchor: Rigid2::identity(),
+            odometry_noise_set: false,
+            absolute: false,
         }
     }
 
@@ -127,11 +137,8 @@ impl Fuser {
             },
             Estimator::Filter(f) => {
                 let s = f.state();
-                Pose2 {
-                    x: s[0],
-                    y: s[1],
-                    theta: s[2],
-                }
+                let (x, y, theta) = xyt(&(self.anchor * rigid(s[0], s[1], s[2])));
+                Pose2 { x, y, theta }
             }
         }
     }
@@ -178,13 +185,38 @@ impl Fuser {
         self.gyro = Some((time_ns, rate));
     }
 
-    /// Feeds a wheel odometry message (its pose is differenced).
+    /// Feeds a wheel odometry message. A message that declares twist
+    /// variances for forward speed and yaw rate is a twist measurement with
+    /// that noise (the driver knows its wheels: a skid-steer robot's yaw
+    /// rate is far worse than a differential drive's, and differencing poses
+    /// would add the stamps' jitter); otherwise its pose is differenced.
     pub fn add_odometry(&mut self, time_ns: i64, odom: &Odometry) -> Option<UpdateDiagnostics> {
-        self.add_odometry_pose(time_ns, odom.pose2())
+        let (vv, ww) = (odom.twist_covariance[0], odom.twist_covariance[35]);
+        let (v, w) = (odom.linear_velocity.x, odom.angular_velocity.z);
+        let declared = vv > 0.0 && ww > 0.0 && vv.is_finite() && ww.is_finite();
+        let twist = (declared && v.is_finite() && w.is_finite()).then_some((v, w));
+        if twist.is_some() && !self.odometry_noise_set {
+            // Once: the adaptive filter re-estimates it from there.
+            if let Estimator::Filter(f) = &mut self.estimator {
+                f.set_odometry_std([vv.sqrt(), ww.sqrt()]);
+            }
+            self.odometry_noise_set = true;
+        }
+        self.add_odometry_measurement(time_ns, odom.pose2(), twist)
     }
 
-    /// Feeds a wheel odometry pose; returns the filter's update diagnostics.
+    /// Feeds a wheel odometry pose (differenced into speed and yaw rate);
+    /// returns the filter's update diagnostics.
     pub fn add_odometry_pose(&mut self, time_ns: i64, pose: Pose2) -> Option<UpdateDiagnostics> {
+        self.add_odometry_measurement(time_ns, pose, None)
+    }
+
+    fn add_odometry_measurement(
+        &mut self,
+        time_ns: i64,
+        pose: Pose2,
+        twist: Option<(f64, f64)>,
+    ) -> Option<UpdateDiagnostics> {
         if !(pose.x.is_finite() && pose.y.is_finite() && pose.theta.is_finite()) {
             return None;
         }
@@ -214,14 +246,23 @@ impl Fuser {
                 }
                 None
             }
-            Estimator::Filter(f) => f.update_odometry(dx / dt, dtheta / dt),
+            Estimator::Filter(f) => {
+                let (v, w) = twist.unwrap_or((dx / dt, dtheta / dt));
+                let d = f.update_odometry(v, w);
+                if !self.absolute {
+                    let (x, y, theta) = f.rebase();
+                    self.anchor *= rigid(x, y, theta);
+                }
+                d
+            }
         }
     }
 
     /// Feeds an absolute pose (a scan match); dead reckoning adopts it.
     pub fn add_pose(&mut self, time_ns: i64, pose: &Rigid2) -> Option<UpdateDiagnostics> {
         self.advance(time_ns);
-        let (px, py, pt) = xyt(pose);
+        self.absolute = true;
+        let (px, py, pt) = xyt(&(self.anchor.inverse() * pose));
         match &mut self.estimator {
             Estimator::DeadReckoning { x, y, theta } => {
                 (*x, *y, *theta) = (px, py, pt);
@@ -234,7 +275,7 @@ impl Fuser {
     /// Sets the pose without a measurement (the start of a trajectory).
     pub fn set_pose(&mut self, time_ns: i64, pose: &Rigid2) {
         self.time_ns = Some(self.time_ns.map_or(time_ns, |t| t.max(time_ns)));
-        let (px, py, pt) = xyt(pose);
+        let (px, py, pt) = xyt(&(self.anchor.inverse() * pose));
         match &mut self.estimator {
             Estimator::DeadReckoning { x, y, theta } => (*x, *y, *theta) = (px, py, pt),
             Estimator::Filter(f) => f.set_pose(px, py, pt),
@@ -300,6 +341,44 @@ mod tests {
             }
             let p = f.pose();
             assert!(p.x.hypot(p.y) < 0.1, "{kind:?} {p:?}");
+        }
+    }
+}
+
+#[cfg(test)]
+mod straight {
+    use super::*;
+    use crate::sensor::{Imu, Odometry, Vector3};
+
+    #[test]
+    fn twist_odometry_and_imu_on_a_straight_line_cover_the_true_distance() {
+        for kind in FilterKind::ALL {
+            let mut f = Fuser::new(kind, &UkfConfig::default());
+            for i in 0..=3000 {
+                let t = i64::from(i) * 33_333_333; // IMU at 30 Hz
+                let imu = Imu {
+                    linear_acceleration: Vector3 {
+                        x: 0.0,
+                        y: 9.8,
+                        z: 0.0,
+                    },
+                    ..Default::default()
+                };
+                f.add_imu(t, &imu);
+                if i % 3 == 0 {
+                    let mut odom = Odometry::default();
+                    odom.position.x = t as f64 * 1e-9;
+                    odom.linear_velocity.x = 1.0;
+                    odom.twist_covariance[0] = 1e-3;
+                    odom.twist_covariance[35] = 3e-2;
+                    f.add_odometry(t, &odom);
+                }
+            }
+            let p = f.pose();
+            assert!(
+                (p.x - 100.0).abs() < 0.5 && p.y.abs() < 0.5,
+                "{kind:?} {p:?}"
+            );
         }
     }
 }

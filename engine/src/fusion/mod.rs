@@ -3,10 +3,14 @@
 //! [`MotionModel`] is the one interface the SLAM pipeline uses; the
 //! baseline's [`extrapolator::Extrapolator`] is Cartographer's pose
 //! extrapolator, using wheel odometry and the gyro when the log has them.
+//! [`ukf`] is the (adaptive) unscented Kalman filter of the paper, built on
+//! [`unscented`]; [`fuser::Fuser`] feeds it (or plain dead reckoning) from
+//! time-stamped messages, and [`replay`] runs it over a whole log.
 
 pub mod extrapolator;
 pub mod fuser;
 mod odometry_buffer;
+pub mod replay;
 pub mod ukf;
 pub mod unscented;
 

@@ -251,6 +251,40 @@ impl Ukf {
         self.sigmas = None;
     }
 
+    /// Moves the origin to the current pose: returns the pose and restarts
+    /// the pose states at zero with their initial uncertainty, uncorrelated
+    /// with the rest. Velocity, yaw rate and bias are untouched, and so is
+    /// every later estimate of them, since no odometry or gyro measurement
+    /// depends on the pose.
+    ///
+    /// Without absolute measurements the heading variance grows without
+    /// bound, and the unscented mean of x + v·dt·cos θ then shrinks by
+    /// exp(−σ²_θ / 2): the estimate covers less ground than the robot. Dead
+    /// reckoning in short re-anchored pieces keeps σ_θ small.
+    pub fn rebase(&mut self) -> (f64, f64, f64) {
+        let pose = (self.x[0], self.x[1], self.x[2]);
+        let initial = squares(&self.config.initial_std);
+        for i in 0..3 {
+            self.x[i] = 0.0;
+            for j in 0..N {
+                self.p[(i, j)] = 0.0;
+                self.p[(j, i)] = 0.0;
+            }
+            self.p[(i, i)] = initial[i];
+        }
+        self.sigmas = None;
+        pose
+    }
+
+    /// Replaces the configured wheel odometry noise (standard deviations of
+    /// speed and yaw rate), e.g. with what the odometry messages declare.
+    pub fn set_odometry_std(&mut self, std: [f64; 2]) {
+        if std.iter().all(|s| s.is_finite() && *s > 0.0) {
+            self.config.odometry_std = std;
+            self.r_odometry = squares(&std);
+        }
+    }
+
     /// Advances the state by `dt` seconds; `gyro` is the measured yaw rate.
     pub fn predict(&mut self, dt: f64, gyro: Option<f64>) {
         let points = self.sigma_points();

@@ -15,7 +15,6 @@ use crate::grid::export::{OccupancyMap, merge};
 use crate::grid::submaps::Submap;
 use crate::logs::select::Selection;
 use crate::logs::{LogError, LogReader, Message, MessageData};
-use crate::sensor::Quaternion;
 
 /// Why a run failed.
 #[derive(Debug, thiserror::Error)]
@@ -68,25 +67,8 @@ impl RunResult {
 
     /// The trajectory in TUM format: `t x y z qx qy qz qw` per node.
     pub fn trajectory_tum(&self) -> String {
-        tum(&self.trajectory)
+        crate::eval::trajectory::write_tum(&self.trajectory)
     }
-}
-
-/// TUM lines for a trajectory (time in seconds with 9 decimals).
-pub fn tum(trajectory: &[(i64, Rigid2)]) -> String {
-    use std::fmt::Write;
-    let mut out = String::with_capacity(trajectory.len() * 80);
-    for (t, pose) in trajectory {
-        let q = Quaternion::from_yaw(pose.rotation.angle());
-        let secs = t.div_euclid(1_000_000_000);
-        let nanos = t.rem_euclid(1_000_000_000);
-        let _ = writeln!(
-            out,
-            "{secs}.{nanos:09} {:.6} {:.6} 0 0 0 {:.9} {:.9}",
-            pose.translation.x, pose.translation.y, q.z, q.w
-        );
-    }
-    out
 }
 
 /// A running SLAM pipeline.

@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod convert;
 pub mod eval;
+pub mod fuse;
 pub mod info;
 pub mod run;
 pub mod simulate;

@@ -1,0 +1,67 @@
+//! Runs a [`Fuser`] over a whole log: IMU and wheel odometry only, no laser
+//! (`mapwright fuse`). GNSS fixes, when the log has them, are collected as a
+//! reference track.
+
+use super::fuser::{FilterKind, Fuser};
+use super::ukf::{UkfConfig, UpdateDiagnostics};
+use crate::eval::Trajectory;
+use crate::geometry::Rigid2;
+use crate::logs::select::{SelectOptions, Selection};
+use crate::logs::{LogError, LogReader, MessageData};
+use crate::sensor::NavSatFix;
+
+/// What a replay produced.
+#[derive(Debug, Clone, Default)]
+pub struct Replay {
+    /// The estimate at every odometry message.
+    pub trajectory: Trajectory,
+    /// The wheel odometry's own poses, as the log has them.
+    pub raw_odometry: Trajectory,
+    /// GNSS fixes of the log.
+    pub fixes: Vec<(i64, NavSatFix)>,
+    /// IMU messages used.
+    pub imu_messages: u64,
+}
+
+/// Fuses the IMU and odometry of `reader` with one estimator; `on_update`
+/// sees every filter update with its time.
+pub fn replay(
+    reader: Box<dyn LogReader + '_>,
+    options: SelectOptions,
+    kind: FilterKind,
+    config: &UkfConfig,
+    mut on_update: impl FnMut(i64, &UpdateDiagnostics),
+) -> Result<Replay, LogError> {
+    let mut selection = Selection::new(reader, options);
+    let mut fuser = Fuser::new(kind, config);
+    let mut out = Replay::default();
+    while let Some(msg) = selection.next_message()? {
+        let t = msg.time_ns;
+        match &msg.data {
+            MessageData::Imu(imu) => {
+                fuser.add_imu(t, imu);
+                out.imu_messages += 1;
+            }
+            MessageData::Odometry(odom) => {
+                if let Some(d) = fuser.add_odometry(t, odom) {
+                    on_update(t, &d);
+                }
+                out.raw_odometry.push((t, Rigid2::from(odom.pose2())));
+                out.trajectory.push((t, Rigid2::from(fuser.pose())));
+            }
+            MessageData::Scan(scan) => {
+                // CARMEN logs carry odometry on the scan lines.
+                if let Some(p) = scan.odom_pose {
+                    if let Some(d) = fuser.add_odometry_pose(t, p) {
+                        on_update(t, &d);
+                    }
+                    out.raw_odometry.push((t, Rigid2::from(p)));
+                    out.trajectory.push((t, Rigid2::from(fuser.pose())));
+                }
+            }
+            MessageData::NavSatFix(fix) => out.fixes.push((t, fix.clone())),
+            MessageData::Transforms { .. } | MessageData::Other(_) => {}
+        }
+    }
+    Ok(out)
+}
