@@ -134,3 +134,32 @@ fn time_going_backwards_and_huge_scans_do_not_break_the_run() {
         "{warnings:?}"
     );
 }
+
+#[test]
+fn the_aukf_motion_model_reports_every_odometry_and_pose_update() {
+    let config = SlamConfig {
+        motion_model: slam::MotionModelKind::Aukf,
+        ..SlamConfig::default()
+    };
+    let bytes = sample_excerpt(60.0);
+    let (mut odometry, mut poses, mut scans) = (0, 0, 0);
+    let mut sink = |e: &slam::Event| match e {
+        slam::Event::FilterUpdate { update, .. } => {
+            assert!(update.nis.is_finite() && update.p_diag.iter().all(|v| *v > 0.0));
+            match update.sensor {
+                "odometry" => odometry += 1,
+                _ => poses += 1,
+            }
+        }
+        slam::Event::Pose { .. } => scans += 1,
+        _ => {}
+    };
+    let result = slam::run_log(logs::open(&bytes[..]).unwrap(), &config, &mut sink).unwrap();
+    // Every matched scan but the first (which sets the frame) is fused.
+    assert_eq!(poses, scans - 1);
+    assert!(
+        odometry > scans,
+        "{odometry} odometry updates for {scans} scans"
+    );
+    assert!(result.trajectory.len() > 50);
+}

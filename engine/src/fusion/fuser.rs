@@ -56,6 +56,8 @@ impl std::str::FromStr for FilterKind {
 
 /// A gyro sample older than this is not used to predict, ns.
 const GYRO_STALE_NS: i64 = 500_000_000;
+/// Odometry poses closer than this are not differenced, ns.
+const ODOM_MIN_INTERVAL_NS: i64 = 20_000_000;
 /// Odometry intervals longer than this are not differenced (a gap), ns.
 const ODOM_GAP_NS: i64 = 1_000_000_000;
 /// Predictions are split into steps no longer than this, s.
@@ -221,10 +223,18 @@ impl Fuser {
             return None;
         }
         let current: Rigid2 = pose.into();
-        let previous = self.odom.replace((time_ns, current));
-        let (t0, p0) = previous?;
+        let Some((t0, p0)) = self.odom else {
+            self.odom = Some((time_ns, current));
+            return None;
+        };
         let dt_ns = time_ns - t0;
-        if dt_ns <= 0 || dt_ns > ODOM_GAP_NS {
+        if dt_ns < ODOM_MIN_INTERVAL_NS {
+            // Too close to difference (a CARMEN log repeats the odometry on
+            // its scan lines): wait for a longer baseline.
+            return None;
+        }
+        self.odom = Some((time_ns, current));
+        if dt_ns > ODOM_GAP_NS {
             return None;
         }
         let dt = dt_ns as f64 * 1e-9;
@@ -272,10 +282,13 @@ impl Fuser {
         }
     }
 
-    /// Sets the pose without a measurement (the start of a trajectory).
+    /// Sets the pose without a measurement (the start of a trajectory); it
+    /// is absolute from then on.
     pub fn set_pose(&mut self, time_ns: i64, pose: &Rigid2) {
         self.time_ns = Some(self.time_ns.map_or(time_ns, |t| t.max(time_ns)));
-        let (px, py, pt) = xyt(&(self.anchor.inverse() * pose));
+        self.anchor = Rigid2::identity();
+        self.absolute = true;
+        let (px, py, pt) = xyt(pose);
         match &mut self.estimator {
             Estimator::DeadReckoning { x, y, theta } => (*x, *y, *theta) = (px, py, pt),
             Estimator::Filter(f) => f.set_pose(px, py, pt),
@@ -289,6 +302,10 @@ impl Fuser {
     }
 
     /// Predicts the estimate forward to `time_ns` with the last gyro rate.
+    pub fn advance_to(&mut self, time_ns: i64) {
+        self.advance(time_ns);
+    }
+
     fn advance(&mut self, time_ns: i64) {
         let Some(t0) = self.time_ns else {
             self.time_ns = Some(time_ns);

@@ -8,6 +8,7 @@
 //! time-stamped messages, and [`replay`] runs it over a whole log.
 
 pub mod extrapolator;
+pub mod filter_motion;
 pub mod fuser;
 mod odometry_buffer;
 pub mod replay;
@@ -35,9 +36,14 @@ pub trait MotionModel: Send {
     fn predict(&mut self, time_ns: i64) -> Rigid2;
     /// The relative motion between two times from odometry, if it covers them.
     fn odometry_between(&self, from_ns: i64, to_ns: i64) -> Option<Rigid2>;
-    /// Covariance of the relative motion between the last two matched poses
-    /// (x, y, θ), if the model estimates one (the UKFs do; the baseline not).
-    fn motion_covariance(&self) -> Option<Matrix3<f64>> {
+    /// Covariance of the relative motion between two matched poses (x, y, θ
+    /// in the frame of the first), if the model estimates one (the UKFs do;
+    /// the baseline not).
+    fn motion_covariance(&self, _from_ns: i64, _to_ns: i64) -> Option<Matrix3<f64>> {
         None
+    }
+    /// Filter updates since the last call, for diagnostics.
+    fn take_diagnostics(&mut self) -> Vec<(i64, ukf::UpdateDiagnostics)> {
+        Vec::new()
     }
 }

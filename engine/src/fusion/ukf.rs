@@ -68,7 +68,9 @@ impl Default for UkfConfig {
             // slowly.
             process_std: [0.001, 0.001, 0.001, 0.2, 0.1, 0.0002],
             odometry_std: [0.05, 0.05],
-            pose_std: [0.02, 0.02, 0.01],
+            // A scan match on a 5 cm grid is good to millimetres; the filter
+            // should follow it rather than smooth it.
+            pose_std: [0.002, 0.002, 0.001],
             initial_std: [1e-3, 1e-3, 1e-3, 1.0, 0.5, 0.01],
             adaptive: None,
         }
@@ -308,7 +310,7 @@ impl Ukf {
         Some(d)
     }
 
-    /// Updates with a scan-matched pose.
+    /// Updates with a scan-matched pose (never gated, its noise not adapted).
     pub fn update_pose(&mut self, x: f64, y: f64, theta: f64) -> Option<UpdateDiagnostics> {
         let noise = (self.r_pose, squares(&self.config.pose_std));
         let z = SVector::<f64, 3>::new(x, y, theta);
@@ -363,7 +365,13 @@ impl Ukf {
         let r = SMatrix::from_diagonal(&r_diag);
         let mut s = pzz + r;
         let nis = nu.dot(&s.cholesky()?.solve(&nu));
-        let adaptive = self.config.adaptive.clone();
+        // Only the wheel odometry is gated and adapted: a scan-matched pose
+        // is the reference the filter follows, not a noisy sensor.
+        let adaptive = self
+            .config
+            .adaptive
+            .clone()
+            .filter(|_| sensor == "odometry");
         let bound = adaptive
             .as_ref()
             .and_then(|a| a.gate_probability)

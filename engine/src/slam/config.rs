@@ -29,6 +29,19 @@ impl std::str::FromStr for Mode {
     }
 }
 
+/// The motion model that predicts each scan's pose.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MotionModelKind {
+    /// Cartographer's pose extrapolator (the baseline).
+    #[default]
+    Extrapolator,
+    /// The unscented Kalman filter of IMU, odometry and matched poses.
+    Ukf,
+    /// The adaptive UKF (paper §III.A).
+    Aukf,
+}
+
 /// Cartographer's motion filter: a scan becomes a node only after the robot
 /// moved or turned enough, or enough time passed.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -95,6 +108,8 @@ impl Default for LocalSlamConfig {
 pub struct SlamConfig {
     /// The pipeline variant.
     pub mode: Mode,
+    /// The motion model: `extrapolator`, `ukf` or `aukf`.
+    pub motion_model: MotionModelKind,
     /// Stream selection and reordering.
     pub input: SelectOptions,
     /// Local SLAM.

@@ -3,6 +3,7 @@
 
 use std::sync::Arc;
 
+use crate::fusion::ukf::UpdateDiagnostics;
 use crate::geometry::Rigid2;
 use crate::graph::optimizer::OptimizeSummary;
 use crate::grid::ProbabilityGrid;
@@ -55,6 +56,13 @@ pub enum Event {
         summary: OptimizeSummary,
         /// True for the final optimisation at the end of a run.
         is_final: bool,
+    },
+    /// The UKF / AUKF motion model fused a measurement.
+    FilterUpdate {
+        /// Measurement time.
+        time_ns: i64,
+        /// Innovation, NIS, gate, diag Q / R / P.
+        update: UpdateDiagnostics,
     },
     /// Progress through the input.
     Progress {

@@ -4,10 +4,13 @@
 use std::collections::{BTreeMap, HashMap};
 use std::sync::Arc;
 
-use super::config::SlamConfig;
+use super::config::{MotionModelKind, SlamConfig};
 use super::events::{Event, EventSink};
 use super::local::{LocalSlam, Skipped};
+use crate::fusion::MotionModel;
 use crate::fusion::extrapolator::Extrapolator;
+use crate::fusion::filter_motion::FilterMotion;
+use crate::fusion::fuser::FilterKind;
 use crate::geometry::{Rigid2, rigid};
 use crate::graph::pose_graph::NodeInput;
 use crate::graph::worker::{GraphEvent, GraphWorker};
@@ -95,7 +98,12 @@ impl Slam {
         config.validate().map_err(SlamError::Config)?;
         let graph = GraphWorker::start(config.pose_graph.clone())
             .map_err(|e| SlamError::Worker(e.to_string()))?;
-        let local = LocalSlam::new(config.local.clone(), Box::new(Extrapolator::new()));
+        let motion: Box<dyn MotionModel> = match config.motion_model {
+            MotionModelKind::Extrapolator => Box::new(Extrapolator::new()),
+            MotionModelKind::Ukf => Box::new(FilterMotion::new(FilterKind::Ukf, &config.fusion)),
+            MotionModelKind::Aukf => Box::new(FilterMotion::new(FilterKind::Aukf, &config.fusion)),
+        };
+        let local = LocalSlam::new(config.local.clone(), motion);
         Ok(Self {
             local,
             graph,
@@ -168,6 +176,9 @@ impl Slam {
             }
             MessageData::Transforms { .. } | MessageData::NavSatFix(_) | MessageData::Other(_) => {}
         }
+        for (time_ns, update) in self.local.motion().take_diagnostics() {
+            sink.event(&Event::FilterUpdate { time_ns, update });
+        }
         self.forward_graph_events(sink);
     }
 
@@ -187,9 +198,8 @@ impl Slam {
             .last_node_time_ns
             .and_then(|t| self.local.motion().odometry_between(t, result.time_ns));
         let motion_information = self
-            .local
-            .motion()
-            .motion_covariance()
+            .last_node_time_ns
+            .and_then(|t| self.local.motion().motion_covariance(t, result.time_ns))
             .and_then(|c| c.try_inverse());
         self.graph.add_node(NodeInput {
             time_ns: result.time_ns,

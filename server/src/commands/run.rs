@@ -64,6 +64,19 @@ pub struct Summary {
     pub map_fractions: (f64, f64, f64),
     /// Final χ² of the pose graph.
     pub final_chi2: f64,
+    /// What the UKF / AUKF motion model did, if one ran.
+    pub fusion: Option<FusionSummary>,
+}
+
+/// Filter updates of a UKF / AUKF motion model over a run.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct FusionSummary {
+    /// Measurement updates.
+    pub updates: u64,
+    /// Updates the χ² gate fired on.
+    pub gated: u64,
+    /// Mean normalised innovation squared.
+    pub mean_nis: f64,
 }
 
 /// Loads the configuration: defaults, then the file, then the flags.
@@ -142,7 +155,13 @@ pub fn run_to_dir(
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     let started = Instant::now();
+    let mut fusion = FusionSummary::default();
     let mut sink = |e: &Event| match e {
+        Event::FilterUpdate { update, .. } => {
+            fusion.updates += 1;
+            fusion.gated += u64::from(update.gated);
+            fusion.mean_nis += update.nis;
+        }
         Event::Progress {
             bytes_read,
             log_time_s,
@@ -173,6 +192,10 @@ pub fn run_to_dir(
         map_cells: (map.width, map.height),
         map_fractions: map.fractions(),
         final_chi2: result.final_chi2,
+        fusion: (fusion.updates > 0).then(|| FusionSummary {
+            mean_nis: fusion.mean_nis / fusion.updates as f64,
+            ..fusion
+        }),
     };
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let files: [(&str, Vec<u8>); 6] = [
