@@ -73,8 +73,12 @@ fn ukf_matches_filterpy() {
 
 /// Drives a filter through a noisy 100 Hz IMU / 25 Hz odometry / 1 Hz pose
 /// sequence with slips, returning every state and covariance.
-fn drive(config: UkfConfig, seconds: usize) -> (Vec<[f64; 6]>, Ukf) {
-    let mut f = Ukf::new(config);
+fn drive(config: UkfConfig, adaptive: bool, seconds: usize) -> (Vec<[f64; 6]>, Ukf) {
+    let mut f = if adaptive {
+        Ukf::adaptive(config)
+    } else {
+        Ukf::new(config)
+    };
     let mut states = Vec::new();
     let mut seed: u64 = 12345;
     let mut noise = move || {
@@ -101,33 +105,33 @@ fn drive(config: UkfConfig, seconds: usize) -> (Vec<[f64; 6]>, Ukf) {
 
 #[test]
 fn aukf_with_its_adaptive_terms_off_is_the_ukf_bit_for_bit() {
-    let (plain, _) = drive(UkfConfig::default(), 60);
+    let (plain, _) = drive(UkfConfig::default(), false, 60);
     let off = UkfConfig {
-        adaptive: Some(AdaptiveConfig {
+        adaptive: AdaptiveConfig {
             forgetting: 0.0,
             process_forgetting: 0.0,
             gate_probability: None,
             ..AdaptiveConfig::default()
-        }),
+        },
         ..UkfConfig::default()
     };
-    let (adaptive_off, _) = drive(off, 60);
+    let (adaptive_off, _) = drive(off, true, 60);
     assert!(plain == adaptive_off, "the states differ");
     // And the adaptive terms do change something on the same data.
-    let (adaptive, _) = drive(UkfConfig::aukf(), 60);
+    let (adaptive, _) = drive(UkfConfig::default(), true, 60);
     assert!(plain != adaptive);
 }
 
 #[test]
 fn covariance_stays_symmetric_positive_definite_for_an_hour() {
     let config = UkfConfig {
-        adaptive: Some(AdaptiveConfig {
+        adaptive: AdaptiveConfig {
             process_forgetting: 0.01,
             ..AdaptiveConfig::default()
-        }),
+        },
         ..UkfConfig::default()
     };
-    let (states, f) = drive(config, 3600);
+    let (states, f) = drive(config, true, 3600);
     assert_eq!(states.len(), 360_000);
     assert!(states.iter().flatten().all(|v| v.is_finite()));
     let p = f.covariance();

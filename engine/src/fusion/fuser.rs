@@ -91,8 +91,8 @@ pub struct Fuser {
 }
 
 impl Fuser {
-    /// A fuser at the origin. `config` is used by `ukf` (its `adaptive` is
-    /// ignored) and `aukf` (its `adaptive`, or the defaults if `None`).
+    /// A fuser at the origin; `config` is used by `ukf` and `aukf` (the
+    /// latter also reads `config.adaptive`).
     pub fn new(kind: FilterKind, config: &UkfConfig) -> Self {
         let estimator = match kind {
             FilterKind::Odom => Estimator::DeadReckoning {
@@ -100,14 +100,8 @@ impl Fuser {
                 y: 0.0,
                 theta: 0.0,
             },
-            FilterKind::Ukf => Estimator::Filter(Box::new(Ukf::new(UkfConfig {
-                adaptive: None,
-                ..config.clone()
-            }))),
-            FilterKind::Aukf => Estimator::Filter(Box::new(Ukf::new(UkfConfig {
-                adaptive: Some(config.adaptive.clone().unwrap_or_default()),
-                ..config.clone()
-            }))),
+            FilterKind::Ukf => Estimator::Filter(Box::new(Ukf::new(config.clone()))),
+            FilterKind::Aukf => Estimator::Filter(Box::new(Ukf::adaptive(config.clone()))),
         };
         Self {
             estimator,

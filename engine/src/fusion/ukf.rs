@@ -54,8 +54,8 @@ pub struct UkfConfig {
     pub pose_std: [f64; 3],
     /// Initial uncertainty of `[x, y, θ, v, ω, b_g]`, std.
     pub initial_std: [f64; N],
-    /// Adaptation; `None` is the plain UKF.
-    pub adaptive: Option<AdaptiveConfig>,
+    /// The adaptive terms, used by the AUKF ([`Ukf::adaptive`]).
+    pub adaptive: AdaptiveConfig,
 }
 
 impl Default for UkfConfig {
@@ -72,7 +72,7 @@ impl Default for UkfConfig {
             // should follow it rather than smooth it.
             pose_std: [0.002, 0.002, 0.001],
             initial_std: [1e-3, 1e-3, 1e-3, 1.0, 0.5, 0.01],
-            adaptive: None,
+            adaptive: AdaptiveConfig::default(),
         }
     }
 }
@@ -110,14 +110,6 @@ impl Default for AdaptiveConfig {
 }
 
 impl UkfConfig {
-    /// The adaptive filter with its defaults.
-    pub fn aukf() -> Self {
-        Self {
-            adaptive: Some(AdaptiveConfig::default()),
-            ..Self::default()
-        }
-    }
-
     /// Checks ranges; the error names the field.
     pub fn validate(&self) -> Result<(), String> {
         let positive = |name: &str, v: &[f64]| {
@@ -137,7 +129,8 @@ impl UkfConfig {
                 "sigma: need 0 < alpha ≤ 1, beta ≥ 0, kappa ≥ 0, got {s:?}"
             ));
         }
-        if let Some(a) = &self.adaptive {
+        {
+            let a = &self.adaptive;
             for (name, phi) in [
                 ("forgetting", a.forgetting),
                 ("process_forgetting", a.process_forgetting),
@@ -186,6 +179,8 @@ pub struct UpdateDiagnostics {
 #[derive(Debug, Clone)]
 pub struct Ukf {
     config: UkfConfig,
+    /// The AUKF's terms; `None` for the plain UKF.
+    adaptive: Option<AdaptiveConfig>,
     weights: Weights,
     x: State,
     p: Cov,
@@ -219,8 +214,18 @@ pub fn process(s: &State, dt: f64, gyro: Option<f64>) -> State {
 }
 
 impl Ukf {
-    /// A filter at rest at the origin.
+    /// The plain UKF at rest at the origin (`config.adaptive` unused).
     pub fn new(config: UkfConfig) -> Self {
+        Self::with_adaptation(config, None)
+    }
+
+    /// The adaptive UKF at rest at the origin.
+    pub fn adaptive(config: UkfConfig) -> Self {
+        let adaptive = config.adaptive.clone();
+        Self::with_adaptation(config, Some(adaptive))
+    }
+
+    fn with_adaptation(config: UkfConfig, adaptive: Option<AdaptiveConfig>) -> Self {
         let p = Cov::from_diagonal(&squares(&config.initial_std));
         Self {
             weights: config.sigma.weights(N),
@@ -231,6 +236,7 @@ impl Ukf {
             r_pose: squares(&config.pose_std),
             sigmas: None,
             since_update_s: 0.0,
+            adaptive,
             config,
         }
     }
@@ -367,11 +373,7 @@ impl Ukf {
         let nis = nu.dot(&s.cholesky()?.solve(&nu));
         // Only the wheel odometry is gated and adapted: a scan-matched pose
         // is the reference the filter follows, not a noisy sensor.
-        let adaptive = self
-            .config
-            .adaptive
-            .clone()
-            .filter(|_| sensor == "odometry");
+        let adaptive = self.adaptive.clone().filter(|_| sensor == "odometry");
         let bound = adaptive
             .as_ref()
             .and_then(|a| a.gate_probability)
@@ -533,11 +535,13 @@ mod tests {
 
     #[test]
     fn the_gate_resists_a_slip_burst() {
-        let run = |adaptive: Option<AdaptiveConfig>| {
-            let mut f = Ukf::new(UkfConfig {
-                adaptive,
-                ..UkfConfig::default()
-            });
+        let run = |adaptive: bool| {
+            let config = UkfConfig::default();
+            let mut f = if adaptive {
+                Ukf::adaptive(config)
+            } else {
+                Ukf::new(config)
+            };
             let mut gated = 0;
             for i in 0..400 {
                 f.predict(0.05, Some(0.0));
@@ -547,9 +551,9 @@ mod tests {
             }
             (f.state()[0], gated)
         };
-        let (x_ukf, g) = run(None);
+        let (x_ukf, g) = run(false);
         assert_eq!(g, 0);
-        let (x_aukf, g) = run(Some(AdaptiveConfig::default()));
+        let (x_aukf, g) = run(true);
         assert!(g >= 10, "gate hits {g}");
         // Truth: 20 m. The plain filter follows the slip, the AUKF not.
         assert!(

@@ -123,10 +123,7 @@ fn print_table(scenario: Scenario, seeds: u64, runs: &[[RunErrors; 3]]) {
 
 /// Wall time of one predict (10 ms) + odometry update of the adaptive filter.
 fn step_cost_us(config: &UkfConfig) -> f64 {
-    let mut f = Ukf::new(UkfConfig {
-        adaptive: Some(config.adaptive.clone().unwrap_or_default()),
-        ..config.clone()
-    });
+    let mut f = Ukf::adaptive(config.clone());
     let n = 20_000;
     let start = Instant::now();
     for i in 0..n {
