@@ -1,14 +1,16 @@
 #!/usr/bin/env bash
-# Sets everything up and runs the main job: builds the release binary and
-# maps the bundled sample log (300 s of the ACES benchmark), writing the map
-# and trajectory to out/sample. (The server and web app are not built yet;
-# when they are, this starts `mapwright serve` on the sample.)
+# Sets everything up and runs the main job: builds the release binary, maps
+# the bundled sample log (300 s of the ACES benchmark) once from the command
+# line, then starts `mapwright serve` with the sample as its first session and
+# prints the URL. (The web app arrives with issue 7; until then `/` says so and
+# the REST API under /api/sessions serves the maps.)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --locked -p mapwright
+bin=./target/release/mapwright
 sample=assets/sample/aces-first-300s.clf.gz
 out=${MAPWRIGHT_OUT:-out/sample}
-./target/release/mapwright info "$sample"
-./target/release/mapwright run "$sample" --out "$out"
-./target/release/mapwright eval "$out/trajectory.tum" --relations ../shared/data/aces/aces.relations 2>/dev/null || true
+"$bin" run "$sample" --out "$out"
+"$bin" eval "$out/trajectory.tum" --relations ../shared/data/aces/aces.relations 2>/dev/null || true
 echo "map: $out/map.png (ROS map_server: $out/map.yaml)"
+exec "$bin" serve --addr "${MAPWRIGHT_ADDR:-127.0.0.1:8080}" --data "${MAPWRIGHT_DATA:-mapwright-data}" --sample "$sample"

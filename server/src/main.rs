@@ -1,6 +1,7 @@
 //! `mapwright`: inspect, convert and map robot logs from the command line.
 
 mod commands;
+mod serve;
 
 use std::process::ExitCode;
 
@@ -28,6 +29,8 @@ enum Command {
     Bench(commands::bench::Args),
     /// Fuse IMU and wheel odometry only (no laser) with plain fusion, UKF or AUKF.
     Fuse(commands::fuse::Args),
+    /// Serve the web app and the REST API: sessions, uploads, downloads.
+    Serve(serve::Args),
     /// The fusion experiment: plain fusion, UKF and AUKF on simulated IMU and odometry.
     Simulate(commands::simulate::Args),
 }
@@ -48,6 +51,7 @@ fn main() -> ExitCode {
         Command::Eval(args) => commands::eval::run(args),
         Command::Bench(args) => commands::bench::run(args),
         Command::Fuse(args) => commands::fuse::run(args),
+        Command::Serve(args) => serve::run(args),
         Command::Simulate(args) => commands::simulate::run(args),
     };
     match result {

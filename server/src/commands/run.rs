@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
+use mapwright_engine::logs::LogReader;
 use mapwright_engine::slam::{self, Event, Mode, SlamConfig};
 
 /// Arguments of `run`.
@@ -136,7 +137,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Runs SLAM on a log file and writes every result file into `out`.
+/// Runs SLAM on a log file and writes every result file into `out`, with a
+/// progress bar on the terminal unless `quiet`.
 pub fn run_to_dir(
     log: &Path,
     config: &SlamConfig,
@@ -154,14 +156,7 @@ pub fn run_to_dir(
         indicatif::ProgressStyle::with_template("{bar:40} {percent:>3}% {msg}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    let started = Instant::now();
-    let mut fusion = FusionSummary::default();
-    let mut sink = |e: &Event| match e {
-        Event::FilterUpdate { update, .. } => {
-            fusion.updates += 1;
-            fusion.gated += u64::from(update.gated);
-            fusion.mean_nis += update.nis;
-        }
+    let sink = |e: &Event| match e {
         Event::Progress {
             bytes_read,
             log_time_s,
@@ -173,10 +168,33 @@ pub fn run_to_dir(
         Event::Warning { message } => bar.println(format!("warning: {message}")),
         _ => {}
     };
-    let result = slam::run_log(reader, config, &mut sink)
-        .with_context(|| format!("mapping {}", log.display()))?;
-    let wall_s = started.elapsed().as_secs_f64();
+    let result =
+        map_log(reader, config, out, sink).with_context(|| format!("mapping {}", log.display()));
     bar.finish_and_clear();
+    result
+}
+
+/// Runs SLAM on a log and writes every result file into `out` (each
+/// atomically); `on_event` sees every engine event. Shared by `run` and the
+/// server's sessions.
+pub fn map_log(
+    reader: Box<dyn LogReader + '_>,
+    config: &SlamConfig,
+    out: &Path,
+    mut on_event: impl FnMut(&Event),
+) -> anyhow::Result<(slam::RunResult, Summary)> {
+    let started = Instant::now();
+    let mut fusion = FusionSummary::default();
+    let mut sink = |e: &Event| {
+        if let Event::FilterUpdate { update, .. } = e {
+            fusion.updates += 1;
+            fusion.gated += u64::from(update.gated);
+            fusion.mean_nis += update.nis;
+        }
+        on_event(e);
+    };
+    let result = slam::run_log(reader, config, &mut sink)?;
+    let wall_s = started.elapsed().as_secs_f64();
     let map = result.map();
     let summary = Summary {
         mode: config.mode,

@@ -1,0 +1,386 @@
+//! The REST API: sessions, streaming log upload, downloads.
+
+use std::sync::Arc;
+
+use axum::Json;
+use axum::body::Body;
+use axum::extract::{Path, State as AxumState};
+use axum::http::{HeaderMap, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use futures_util::StreamExt;
+use mapwright_engine::slam::SlamConfig;
+use serde::Deserialize;
+use serde_json::json;
+use tokio::io::AsyncWriteExt;
+
+use super::App;
+use super::store::{State, valid_id};
+
+/// An error answer: a status and a message, as JSON `{"error": ...}`.
+#[derive(Debug)]
+pub struct ApiError(StatusCode, String);
+
+impl ApiError {
+    fn new(status: StatusCode, message: impl Into<String>) -> Self {
+        Self(status, message.into())
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        (self.0, Json(json!({ "error": self.1 }))).into_response()
+    }
+}
+
+impl From<anyhow::Error> for ApiError {
+    fn from(e: anyhow::Error) -> Self {
+        tracing::error!("{e:#}");
+        Self(StatusCode::INTERNAL_SERVER_ERROR, format!("{e:#}"))
+    }
+}
+
+type ApiResult<T> = Result<T, ApiError>;
+
+/// Checks the bearer token for writes, and for reads on a private server.
+fn authorize(app: &App, headers: &HeaderMap, write: bool) -> ApiResult<()> {
+    let Some(token) = &app.token else {
+        return Ok(());
+    };
+    if !write && !app.private {
+        return Ok(());
+    }
+    let given = headers
+        .get(header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.strip_prefix("Bearer "));
+    // Compare without an early exit, so timing does not leak the token.
+    let ok = given.is_some_and(|g| {
+        g.len() == token.len()
+            && g.bytes()
+                .zip(token.bytes())
+                .fold(0u8, |acc, (a, b)| acc | (a ^ b))
+                == 0
+    });
+    if ok {
+        Ok(())
+    } else {
+        Err(ApiError::new(
+            StatusCode::UNAUTHORIZED,
+            "this needs 'Authorization: Bearer <token>'",
+        ))
+    }
+}
+
+fn checked_id(id: &str) -> ApiResult<&str> {
+    if valid_id(id) {
+        Ok(id)
+    } else {
+        Err(ApiError::new(StatusCode::NOT_FOUND, "no such session"))
+    }
+}
+
+/// What `POST /api/sessions` takes.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CreateSession {
+    /// A name for people.
+    pub name: String,
+    /// `baseline` (default).
+    #[serde(default)]
+    pub mode: Option<String>,
+    /// TOML overriding the configuration defaults.
+    #[serde(default)]
+    pub config: Option<String>,
+}
+
+/// `POST /api/sessions`.
+pub async fn create(
+    AxumState(app): AxumState<Arc<App>>,
+    headers: HeaderMap,
+    Json(req): Json<CreateSession>,
+) -> ApiResult<(StatusCode, Json<serde_json::Value>)> {
+    authorize(&app, &headers, true)?;
+    let name = req.name.trim();
+    if name.is_empty() || name.len() > 200 {
+        return Err(ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "name must be 1 to 200 characters",
+        ));
+    }
+    let mut config = match &req.config {
+        Some(text) if text.len() > 64 * 1024 => {
+            return Err(ApiError::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "config is larger than 64 KiB",
+            ));
+        }
+        Some(text) => SlamConfig::from_toml(text)
+            .map_err(|e| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, format!("config: {e}")))?,
+        None => SlamConfig::default(),
+    };
+    if let Some(mode) = &req.mode {
+        config.mode = mode
+            .parse()
+            .map_err(|e: String| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, e))?;
+    }
+    let mode = serde_json::to_value(config.mode)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_string))
+        .unwrap_or_default();
+    let id = app.store.create(name, &mode, &config.to_toml())?;
+    Ok((StatusCode::CREATED, Json(json!({ "id": id }))))
+}
+
+fn session_json(app: &App, row: super::store::SessionRow) -> serde_json::Value {
+    let progress = app.jobs.progress(&row.id);
+    let mut v = serde_json::to_value(&row).unwrap_or_default();
+    if let Some(obj) = v.as_object_mut() {
+        let progress = match (&progress, &row.summary, row.state) {
+            (Some(p), _, _) => serde_json::to_value(p).unwrap_or_default(),
+            (None, Some(s), State::Finished) => json!({
+                "percent": 100.0,
+                "log_time_s": s["log_duration_s"],
+                "scans": s["scans"],
+                "nodes": s["nodes"],
+                "loop_closures": s["loop_closures"],
+                "realtime_factor": s["realtime_factor"],
+            }),
+            _ => serde_json::Value::Null,
+        };
+        obj.insert("progress".into(), progress);
+    }
+    v
+}
+
+/// `GET /api/sessions`.
+pub async fn list(
+    AxumState(app): AxumState<Arc<App>>,
+    headers: HeaderMap,
+) -> ApiResult<Json<serde_json::Value>> {
+    authorize(&app, &headers, false)?;
+    let rows = app.store.list()?;
+    let sessions: Vec<_> = rows.into_iter().map(|r| session_json(&app, r)).collect();
+    Ok(Json(json!({ "sessions": sessions })))
+}
+
+/// `GET /api/sessions/{id}`.
+pub async fn get(
+    AxumState(app): AxumState<Arc<App>>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+) -> ApiResult<Json<serde_json::Value>> {
+    authorize(&app, &headers, false)?;
+    let row = app
+        .store
+        .get(checked_id(&id)?)?
+        .ok_or_else(|| ApiError::new(StatusCode::NOT_FOUND, "no such session"))?;
+    Ok(Json(session_json(&app, row)))
+}
+
+fn session_config(app: &App, id: &str) -> ApiResult<SlamConfig> {
+    let text = app
+        .store
+        .config(id)?
+        .ok_or_else(|| ApiError::new(StatusCode::NOT_FOUND, "no such session"))?;
+    SlamConfig::from_toml(&text).map_err(|e| anyhow::anyhow!("stored config: {e}").into())
+}
+
+/// `PUT /api/sessions/{id}/log`: the body streams into the engine as it
+/// arrives and into the session's `log` file.
+pub async fn upload(
+    AxumState(app): AxumState<Arc<App>>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+    body: Body,
+) -> ApiResult<(StatusCode, Json<serde_json::Value>)> {
+    authorize(&app, &headers, true)?;
+    let id = checked_id(&id)?.to_string();
+    let row = app
+        .store
+        .get(&id)?
+        .ok_or_else(|| ApiError::new(StatusCode::NOT_FOUND, "no such session"))?;
+    if row.state != State::Created || app.jobs.is_running(&id) {
+        return Err(ApiError::new(
+            StatusCode::CONFLICT,
+            format!(
+                "the session is {:?}; a log goes into a new session (or rerun this one)",
+                row.state
+            )
+            .to_lowercase(),
+        ));
+    }
+    let declared: Option<u64> = headers
+        .get(header::CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.parse().ok());
+    if declared.is_some_and(|n| n > app.max_upload_bytes) {
+        return Err(too_large(app.max_upload_bytes));
+    }
+    let config = session_config(&app, &id)?;
+    let dir = app.store.dir(&id);
+    let partial = dir.join("log.part");
+    let mut file = tokio::fs::File::create(&partial)
+        .await
+        .map_err(|e| anyhow::anyhow!("cannot store the log: {e}"))?;
+    let (tx, pipe) = super::jobs::Pipe::new();
+    app.store.set_state(&id, State::Queued, None)?;
+    app.jobs.start(&id, config, Box::new(pipe), declared)?;
+    let mut stream = body.into_data_stream();
+    let mut total: u64 = 0;
+    let mut engine_listening = true;
+    while let Some(chunk) = stream.next().await {
+        let chunk = match chunk {
+            Ok(c) => c,
+            Err(e) => {
+                let _ = tx
+                    .send(Err(std::io::Error::other(format!(
+                        "upload broken off: {e}"
+                    ))))
+                    .await;
+                return Err(ApiError::new(
+                    StatusCode::BAD_REQUEST,
+                    format!("upload broken off: {e}"),
+                ));
+            }
+        };
+        total += chunk.len() as u64;
+        if total > app.max_upload_bytes {
+            let _ = tx
+                .send(Err(std::io::Error::other(
+                    "the upload exceeded the size limit",
+                )))
+                .await;
+            drop(file);
+            let _ = tokio::fs::remove_file(&partial).await;
+            return Err(too_large(app.max_upload_bytes));
+        }
+        file.write_all(&chunk)
+            .await
+            .map_err(|e| anyhow::anyhow!("cannot store the log: {e}"))?;
+        // The engine stops listening when it fails on bad input; the upload
+        // is still stored whole, so the error can be looked at and rerun.
+        if engine_listening && tx.send(Ok(chunk)).await.is_err() {
+            engine_listening = false;
+        }
+    }
+    drop(tx);
+    file.sync_all()
+        .await
+        .map_err(|e| anyhow::anyhow!("cannot store the log: {e}"))?;
+    drop(file);
+    tokio::fs::rename(&partial, dir.join("log"))
+        .await
+        .map_err(|e| anyhow::anyhow!("cannot store the log: {e}"))?;
+    app.store.set_log_bytes(&id, total)?;
+    Ok((
+        StatusCode::ACCEPTED,
+        Json(json!({ "id": id, "bytes": total })),
+    ))
+}
+
+fn too_large(limit: u64) -> ApiError {
+    ApiError::new(
+        StatusCode::PAYLOAD_TOO_LARGE,
+        format!("the log is larger than the server's limit of {limit} bytes"),
+    )
+}
+
+/// `POST /api/sessions/{id}/rerun`: runs the stored log again.
+pub async fn rerun(
+    AxumState(app): AxumState<Arc<App>>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+) -> ApiResult<(StatusCode, Json<serde_json::Value>)> {
+    authorize(&app, &headers, true)?;
+    let id = checked_id(&id)?.to_string();
+    let row = app
+        .store
+        .get(&id)?
+        .ok_or_else(|| ApiError::new(StatusCode::NOT_FOUND, "no such session"))?;
+    if app.jobs.is_running(&id) || row.state == State::Created {
+        return Err(ApiError::new(
+            StatusCode::CONFLICT,
+            "the session is running or has no log",
+        ));
+    }
+    let path = app.store.dir(&id).join("log");
+    let file = std::fs::File::open(&path)
+        .map_err(|_| ApiError::new(StatusCode::CONFLICT, "the session has no stored log"))?;
+    let size = file.metadata().map(|m| m.len()).ok();
+    let config = session_config(&app, &id)?;
+    app.store.set_state(&id, State::Queued, None)?;
+    app.jobs.start(&id, config, Box::new(file), size)?;
+    Ok((StatusCode::ACCEPTED, Json(json!({ "id": id }))))
+}
+
+/// `DELETE /api/sessions/{id}`.
+pub async fn delete(
+    AxumState(app): AxumState<Arc<App>>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+) -> ApiResult<StatusCode> {
+    authorize(&app, &headers, true)?;
+    let id = checked_id(&id)?;
+    app.jobs.cancel(id);
+    // Give a cancelled run a moment to let go of its files.
+    for _ in 0..50 {
+        if !app.jobs.is_running(id) {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+    }
+    if app.store.delete(id)? {
+        Ok(StatusCode::NO_CONTENT)
+    } else {
+        Err(ApiError::new(StatusCode::NOT_FOUND, "no such session"))
+    }
+}
+
+/// The result files a session offers, with their content types.
+const FILES: [(&str, &str); 6] = [
+    ("map.pgm", "image/x-portable-graymap"),
+    ("map.yaml", "application/yaml"),
+    ("map.png", "image/png"),
+    ("trajectory.tum", "text/plain; charset=utf-8"),
+    ("summary.json", "application/json"),
+    ("config.toml", "application/toml"),
+];
+
+/// `GET /api/sessions/{id}/{file}` for the result files.
+pub async fn download(
+    AxumState(app): AxumState<Arc<App>>,
+    Path((id, file)): Path<(String, String)>,
+    headers: HeaderMap,
+) -> ApiResult<Response> {
+    authorize(&app, &headers, false)?;
+    let id = checked_id(&id)?;
+    // Only the fixed names: nothing from the request reaches the path.
+    let Some(&(name, content_type)) = FILES.iter().find(|(n, _)| *n == file) else {
+        return Err(ApiError::new(StatusCode::NOT_FOUND, "no such file"));
+    };
+    let path = app.store.dir(id).join(name);
+    match tokio::fs::read(&path).await {
+        Ok(bytes) => Ok((
+            [
+                (header::CONTENT_TYPE, content_type.to_string()),
+                (
+                    header::CONTENT_DISPOSITION,
+                    format!("attachment; filename=\"{id}-{name}\""),
+                ),
+            ],
+            bytes,
+        )
+            .into_response()),
+        Err(_) => {
+            let row = app.store.get(id)?;
+            let message = match row {
+                None => "no such session",
+                Some(r) if r.state == State::Running || r.state == State::Queued => {
+                    "the session is still running; its results are written when it finishes"
+                }
+                Some(_) => "the session has no results",
+            };
+            Err(ApiError::new(StatusCode::NOT_FOUND, message))
+        }
+    }
+}

@@ -1,0 +1,242 @@
+//! Session runs: one engine thread per running session, fed from an upload
+//! as it arrives (through [`Pipe`]) or from the stored log (rerun), with its
+//! live progress kept for the REST API.
+
+use std::collections::HashMap;
+use std::io::Read;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use axum::body::Bytes;
+use mapwright_engine::logs;
+use mapwright_engine::slam::{Event, SlamConfig};
+use serde::Serialize;
+use tokio::sync::mpsc;
+
+use super::store::{State, Store};
+use crate::commands::run::map_log;
+
+/// Progress of a running session.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Progress {
+    /// Bytes of log (as stored, possibly compressed) the engine has consumed.
+    pub bytes_read: u64,
+    /// Bytes of log expected (the upload's length, or the stored log's).
+    pub bytes_total: Option<u64>,
+    /// Percent of the log consumed, when the total is known.
+    pub percent: Option<f64>,
+    /// Log time reached, s.
+    pub log_time_s: f64,
+    /// Scans processed.
+    pub scans: u64,
+    /// Trajectory nodes.
+    pub nodes: u64,
+    /// Loop closures found.
+    pub loop_closures: u64,
+    /// Log time / wall time so far.
+    pub realtime_factor: f64,
+}
+
+/// A running session.
+#[derive(Debug)]
+struct Job {
+    progress: Mutex<Progress>,
+    cancel: Arc<AtomicBool>,
+    consumed: Arc<AtomicU64>,
+}
+
+/// The running sessions.
+#[derive(Debug)]
+pub struct Jobs {
+    store: Arc<Store>,
+    running: Mutex<HashMap<String, Arc<Job>>>,
+}
+
+/// The read end of an upload: chunks arrive from the HTTP handler through a
+/// bounded channel, so a slow engine slows the upload instead of growing
+/// memory.
+pub struct Pipe {
+    rx: mpsc::Receiver<std::io::Result<Bytes>>,
+    chunk: Bytes,
+}
+
+impl Pipe {
+    /// A pipe and its sending end.
+    pub fn new() -> (mpsc::Sender<std::io::Result<Bytes>>, Self) {
+        let (tx, rx) = mpsc::channel(32);
+        (
+            tx,
+            Self {
+                rx,
+                chunk: Bytes::new(),
+            },
+        )
+    }
+}
+
+impl Read for Pipe {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        while self.chunk.is_empty() {
+            match self.rx.blocking_recv() {
+                Some(Ok(b)) => self.chunk = b,
+                Some(Err(e)) => return Err(e),
+                None => return Ok(0),
+            }
+        }
+        let n = buf.len().min(self.chunk.len());
+        buf[..n].copy_from_slice(&self.chunk.split_to(n));
+        Ok(n)
+    }
+}
+
+/// Counts the raw (possibly compressed) bytes the engine consumed, for
+/// progress against the upload size, and fails reads once the session is
+/// cancelled (deleted while running).
+struct Metered<R> {
+    inner: R,
+    cancel: Arc<AtomicBool>,
+    consumed: Arc<AtomicU64>,
+}
+
+impl<R: Read> Read for Metered<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        if self.cancel.load(Ordering::Relaxed) {
+            return Err(std::io::Error::other("the session was cancelled"));
+        }
+        let n = self.inner.read(buf)?;
+        self.consumed.fetch_add(n as u64, Ordering::Relaxed);
+        Ok(n)
+    }
+}
+
+impl Jobs {
+    /// No sessions running.
+    pub fn new(store: Arc<Store>) -> Self {
+        Self {
+            store,
+            running: Mutex::new(HashMap::new()),
+        }
+    }
+
+    fn running(&self) -> std::sync::MutexGuard<'_, HashMap<String, Arc<Job>>> {
+        self.running.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// The progress of a running session.
+    pub fn progress(&self, id: &str) -> Option<Progress> {
+        let job = self.running().get(id).cloned()?;
+        let p = job.progress.lock().unwrap_or_else(|p| p.into_inner());
+        Some(p.clone())
+    }
+
+    /// Whether a session is running.
+    pub fn is_running(&self, id: &str) -> bool {
+        self.running().contains_key(id)
+    }
+
+    /// Asks a running session to stop.
+    pub fn cancel(&self, id: &str) {
+        if let Some(job) = self.running().get(id) {
+            job.cancel.store(true, Ordering::Relaxed);
+        }
+    }
+
+    /// Starts the engine on `reader` in a thread of its own. Results go to
+    /// the session directory; the outcome to the store.
+    pub fn start(
+        self: &Arc<Self>,
+        id: &str,
+        config: SlamConfig,
+        reader: Box<dyn Read + Send>,
+        bytes_total: Option<u64>,
+    ) -> anyhow::Result<()> {
+        let job = Arc::new(Job {
+            progress: Mutex::new(Progress {
+                bytes_total,
+                ..Progress::default()
+            }),
+            cancel: Arc::new(AtomicBool::new(false)),
+            consumed: Arc::new(AtomicU64::new(0)),
+        });
+        {
+            let mut running = self.running();
+            anyhow::ensure!(!running.contains_key(id), "the session is already running");
+            running.insert(id.to_string(), job.clone());
+        }
+        self.store.set_state(id, State::Running, None)?;
+        let jobs = self.clone();
+        let session = id.to_string();
+        let spawned = std::thread::Builder::new()
+            .name(format!("session-{id}"))
+            .spawn(move || {
+                let id = session;
+                let reader = Metered {
+                    inner: reader,
+                    cancel: job.cancel.clone(),
+                    consumed: job.consumed.clone(),
+                };
+                let outcome = jobs.run(&id, &config, reader, &job);
+                jobs.running().remove(&id);
+                let stored = match outcome {
+                    Ok(summary) => jobs
+                        .store
+                        .set_summary(&id, &summary)
+                        .and_then(|()| jobs.store.set_state(&id, State::Finished, None)),
+                    Err(e) if job.cancel.load(Ordering::Relaxed) => {
+                        tracing::info!("session {id} cancelled: {e:#}");
+                        Ok(())
+                    }
+                    Err(e) => jobs
+                        .store
+                        .set_state(&id, State::Failed, Some(&format!("{e:#}"))),
+                };
+                if let Err(e) = stored {
+                    tracing::error!("session {id}: cannot record the outcome: {e:#}");
+                }
+            });
+        if let Err(e) = spawned {
+            self.running().remove(id);
+            anyhow::bail!("cannot start the session thread: {e}");
+        }
+        Ok(())
+    }
+
+    fn run(
+        &self,
+        id: &str,
+        config: &SlamConfig,
+        reader: impl Read + Send,
+        job: &Job,
+    ) -> anyhow::Result<serde_json::Value> {
+        let started = Instant::now();
+        let reader = logs::open(reader)?;
+        let store = &self.store;
+        let sink = |e: &Event| {
+            let mut p = job.progress.lock().unwrap_or_else(|p| p.into_inner());
+            match e {
+                Event::Progress {
+                    log_time_s, scans, ..
+                } => {
+                    let consumed = job.consumed.load(Ordering::Relaxed);
+                    p.bytes_read = consumed;
+                    p.log_time_s = *log_time_s;
+                    p.scans = *scans;
+                    p.percent = p
+                        .bytes_total
+                        .filter(|&t| t > 0)
+                        .map(|t| (100.0 * consumed as f64 / t as f64).min(100.0));
+                    p.realtime_factor = log_time_s / started.elapsed().as_secs_f64().max(1e-9);
+                }
+                Event::Pose { node: Some(n), .. } => p.nodes = *n as u64 + 1,
+                Event::LoopClosure { .. } => p.loop_closures += 1,
+                Event::Warning { message } => {
+                    let _ = store.add_event(id, "warning", message);
+                }
+                _ => {}
+            }
+        };
+        let (_, summary) = map_log(reader, config, &store.dir(id), sink)?;
+        Ok(serde_json::to_value(summary)?)
+    }
+}

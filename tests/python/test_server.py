@@ -1,0 +1,250 @@
+"""`mapwright serve` end to end over real HTTP on 127.0.0.1: sessions,
+streaming upload, downloads, access control, bad input, restart.
+
+Plain `http.client` from the standard library, so these need nothing new.
+"""
+
+import http.client
+import json
+import os
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+SAMPLE = REPO / "assets" / "sample" / "aces-first-300s.clf.gz"
+TOKEN = "test-token"
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
+
+
+class Server:
+    """A `mapwright serve` process on a free port."""
+
+    def __init__(self, data_dir, *extra):
+        binary = os.environ.get("MAPWRIGHT_BIN", str(REPO / "target" / "debug" / "mapwright"))
+        self.proc = subprocess.Popen(
+            [binary, "serve", "--addr", "127.0.0.1:0", "--data", str(data_dir),
+             "--token", TOKEN, *extra],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        line = self.proc.stdout.readline()
+        assert "serving on http://" in line, line + self.proc.stderr.read()
+        hostport = line.split("http://")[1].strip().rstrip("/")
+        self.host, port = hostport.split(":")
+        self.port = int(port)
+
+    def conn(self):
+        return http.client.HTTPConnection(self.host, self.port, timeout=60)
+
+    def request(self, method, path, body=None, headers=None):
+        c = self.conn()
+        c.request(method, path, body=body, headers=headers or {})
+        r = c.getresponse()
+        data = r.read()
+        c.close()
+        return r.status, data
+
+    def json(self, method, path, body=None, headers=None):
+        h = {"Content-Type": "application/json", **(headers or {})}
+        status, data = self.request(method, path, json.dumps(body) if body is not None else None, h)
+        return status, json.loads(data) if data else None
+
+    def create(self, name="test"):
+        status, body = self.json("POST", "/api/sessions", {"name": name}, AUTH)
+        assert status == 201, body
+        return body["id"]
+
+    def wait(self, sid, states=("finished", "failed"), timeout=180):
+        deadline = time.time() + timeout
+        while time.time() < deadline:
+            _, s = self.json("GET", f"/api/sessions/{sid}")
+            if s["state"] in states:
+                return s
+            time.sleep(0.3)
+        raise AssertionError(f"session {sid} still {s['state']} after {timeout} s")
+
+    def stop(self):
+        self.proc.terminate()
+        self.proc.wait(timeout=10)
+
+    def kill(self):
+        self.proc.kill()
+        self.proc.wait(timeout=10)
+
+
+@pytest.fixture
+def server(tmp_path):
+    s = Server(tmp_path / "data")
+    yield s
+    s.stop()
+
+
+def chunks(data, size=16384, pause_after=None, pause_s=0.0):
+    """The bytes in chunks (a chunked upload); optionally pausing midway."""
+    for i in range(0, len(data), size):
+        if pause_after is not None and i >= pause_after:
+            time.sleep(pause_s)
+            pause_after = None
+        yield data[i:i + size]
+
+
+def test_upload_streams_into_the_engine_and_results_match_the_cli(server, mapwright, tmp_path):
+    sid = server.create("aces sample")
+    data = SAMPLE.read_bytes()
+    # A chunked upload that pauses halfway: the engine must be running on
+    # the first half before the second arrives.
+    c = server.conn()
+    c.putrequest("PUT", f"/api/sessions/{sid}/log")
+    c.putheader("Authorization", AUTH["Authorization"])
+    c.putheader("Transfer-Encoding", "chunked")
+    c.endheaders()
+    half = len(data) // 2
+    for i in range(0, half, 16384):
+        piece = data[i:min(i + 16384, half)]
+        c.send(b"%x\r\n%s\r\n" % (len(piece), piece))
+    deadline = time.time() + 60
+    while True:
+        _, s = server.json("GET", f"/api/sessions/{sid}")
+        if s["state"] == "running" and (s["progress"] or {}).get("scans", 0) > 0:
+            break
+        assert time.time() < deadline, s
+        time.sleep(0.2)
+    assert s["progress"]["bytes_read"] <= half
+    for i in range(half, len(data), 16384):
+        piece = data[i:i + 16384]
+        c.send(b"%x\r\n%s\r\n" % (len(piece), piece))
+    c.send(b"0\r\n\r\n")
+    r = c.getresponse()
+    assert r.status == 202, r.read()
+    assert json.loads(r.read())["bytes"] == len(data)
+
+    s = server.wait(sid)
+    assert s["state"] == "finished", s
+    assert s["progress"]["percent"] == 100.0
+    assert s["summary"]["scans"] == 1852
+
+    # The same trajectory as `mapwright run` on the same log (the engine is
+    # deterministic), and a map whose PGM matches its YAML.
+    out = tmp_path / "cli"
+    mapwright("run", SAMPLE, "--out", out, "--quiet")
+    status, tum = server.request("GET", f"/api/sessions/{sid}/trajectory.tum")
+    assert status == 200
+    assert tum.decode() == (out / "trajectory.tum").read_text()
+    status, pgm = server.request("GET", f"/api/sessions/{sid}/map.pgm")
+    assert status == 200 and pgm.startswith(b"P5\n")
+    width, height = map(int, pgm.split(b"\n")[2].split())
+    assert len(pgm) - pgm.index(b"255\n") - 4 == width * height
+    status, yaml = server.request("GET", f"/api/sessions/{sid}/map.yaml")
+    assert status == 200 and b"resolution: 0.05" in yaml
+    status, png = server.request("GET", f"/api/sessions/{sid}/map.png")
+    assert status == 200 and png.startswith(b"\x89PNG")
+
+
+def test_writes_need_the_token_and_ids_cannot_escape(server):
+    status, body = server.json("POST", "/api/sessions", {"name": "x"})
+    assert status == 401 and "Bearer" in body["error"]
+    status, _ = server.json("POST", "/api/sessions", {"name": "x"},
+                            {"Authorization": "Bearer wrong"})
+    assert status == 401
+    sid = server.create()
+    status, _ = server.request("PUT", f"/api/sessions/{sid}/log", b"x")
+    assert status == 401
+    status, _ = server.request("DELETE", f"/api/sessions/{sid}")
+    assert status == 401
+    # Reads are open unless --private.
+    status, body = server.json("GET", "/api/sessions")
+    assert status == 200 and [s["id"] for s in body["sessions"]] == [sid]
+    for path in [f"/api/sessions/..%2f..%2f{sid}", "/api/sessions/../../etc/passwd",
+                 f"/api/sessions/{sid}/..%2fmapwright.sqlite", f"/api/sessions/{sid}/config"]:
+        status, _ = server.request("GET", path)
+        assert status == 404, path
+    # The stored log is not a download (405: the route only takes PUT).
+    assert server.request("GET", f"/api/sessions/{sid}/log")[0] == 405
+    status, body = server.json("POST", "/api/sessions", {"name": "x", "mode": "bogus"}, AUTH)
+    assert status == 422 and "bogus" in body["error"]
+    status, body = server.json("POST", "/api/sessions", {"name": "x", "config": "[local]\nbogus = 1\n"}, AUTH)
+    assert status == 422 and "bogus" in body["error"]
+    status, _ = server.request("DELETE", f"/api/sessions/{sid}", headers=AUTH)
+    assert status == 204
+    status, _ = server.request("GET", f"/api/sessions/{sid}")
+    assert status == 404
+
+
+def test_bad_logs_fail_cleanly_and_other_sessions_carry_on(server):
+    good = server.create("good")
+    bad = server.create("bad")
+    truncated = server.create("truncated")
+    status, _ = server.request("PUT", f"/api/sessions/{bad}/log", b"\x00garbage" * 1000, AUTH)
+    assert status == 202
+    mcap = (REPO.parent / "shared" / "data" / "ros2-mcap-ccny-demo" / "demo.mcap").read_bytes()
+    status, _ = server.request("PUT", f"/api/sessions/{truncated}/log", mcap[: len(mcap) // 3], AUTH)
+    assert status == 202
+    status, _ = server.request("PUT", f"/api/sessions/{good}/log", SAMPLE.read_bytes(), AUTH)
+    assert status == 202
+    s = server.wait(bad)
+    assert s["state"] == "failed" and "not a supported log" in s["error"], s
+    s = server.wait(truncated)
+    assert s["state"] == "failed" and s["error"], s
+    s = server.wait(good)
+    assert s["state"] == "finished", s
+    # A second upload into the same session is refused.
+    status, _ = server.request("PUT", f"/api/sessions/{good}/log", b"x", AUTH)
+    assert status == 409
+
+
+def test_upload_limit_answers_413(tmp_path):
+    s = Server(tmp_path / "data", "--max-upload-bytes", "100000")
+    try:
+        sid = s.create()
+        status, body = s.request("PUT", f"/api/sessions/{sid}/log", SAMPLE.read_bytes(), AUTH)
+        assert status == 413, body
+        # Chunked, with no length declared: cut off at the limit.
+        sid = s.create()
+        # (http.client sends an iterable body chunked when no length is given.)
+        status, body = s.request("PUT", f"/api/sessions/{sid}/log", chunks(SAMPLE.read_bytes()), AUTH)
+        assert status == 413, body
+    finally:
+        s.stop()
+
+
+def test_a_run_cut_by_a_restart_is_interrupted_and_reruns(tmp_path):
+    data_dir = tmp_path / "data"
+    s = Server(data_dir)
+    done = s.create("done")
+    s.request("PUT", f"/api/sessions/{done}/log", SAMPLE.read_bytes(), AUTH)
+    s.wait(done)
+    status, tum_before = s.request("GET", f"/api/sessions/{done}/trajectory.tum")
+    assert status == 200
+    # A second session whose upload stalls halfway: running, waiting for data.
+    cut = s.create("cut")
+    c = s.conn()
+    c.putrequest("PUT", f"/api/sessions/{cut}/log")
+    c.putheader("Authorization", AUTH["Authorization"])
+    c.putheader("Transfer-Encoding", "chunked")
+    c.endheaders()
+    piece = SAMPLE.read_bytes()[:100000]
+    c.send(b"%x\r\n%s\r\n" % (len(piece), piece))
+    deadline = time.time() + 60
+    while s.json("GET", f"/api/sessions/{cut}")[1]["state"] != "running":
+        assert time.time() < deadline
+        time.sleep(0.2)
+    s.kill()
+
+    s = Server(data_dir)
+    try:
+        _, sessions = s.json("GET", "/api/sessions")
+        states = {x["id"]: x["state"] for x in sessions["sessions"]}
+        assert states == {done: "finished", cut: "interrupted"}
+        status, tum_after = s.request("GET", f"/api/sessions/{done}/trajectory.tum")
+        assert status == 200 and tum_after == tum_before
+        # The cut session never stored a whole log: rerun says so.
+        status, body = s.json("POST", f"/api/sessions/{cut}/rerun", None, AUTH)
+        assert status == 409, body
+        # The finished one reruns from its stored log to the same result.
+        status, _ = s.json("POST", f"/api/sessions/{done}/rerun", None, AUTH)
+        assert status == 202
+        assert s.wait(done)["state"] == "finished"
+        assert s.request("GET", f"/api/sessions/{done}/trajectory.tum")[1] == tum_before
+    finally:
+        s.stop()
