@@ -111,6 +111,16 @@ def test_upload_streams_into_the_engine_and_results_match_the_cli(server, mapwri
         assert time.time() < deadline, s
         time.sleep(0.2)
     assert s["progress"]["bytes_read"] <= half
+    # While it runs, the map and trajectory so far are downloadable.
+    deadline = time.time() + 60
+    while (live := server.request("GET", f"/api/sessions/{sid}/map.png"))[0] != 200:
+        assert time.time() < deadline, live
+        time.sleep(0.2)
+    assert live[1].startswith(b"\x89PNG")
+    status, live_tum = server.request("GET", f"/api/sessions/{sid}/trajectory.tum")
+    assert status == 200 and live_tum.count(b"\n") > 0
+    status, _ = server.request("GET", f"/api/sessions/{sid}/summary.json")
+    assert status == 404  # written at the end
     for i in range(half, len(data), 16384):
         piece = data[i:i + 16384]
         c.send(b"%x\r\n%s\r\n" % (len(piece), piece))
@@ -131,6 +141,7 @@ def test_upload_streams_into_the_engine_and_results_match_the_cli(server, mapwri
     status, tum = server.request("GET", f"/api/sessions/{sid}/trajectory.tum")
     assert status == 200
     assert tum.decode() == (out / "trajectory.tum").read_text()
+    assert live_tum.count(b"\n") < tum.count(b"\n")
     status, pgm = server.request("GET", f"/api/sessions/{sid}/map.pgm")
     assert status == 200 and pgm.startswith(b"P5\n")
     width, height = map(int, pgm.split(b"\n")[2].split())

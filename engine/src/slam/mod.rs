@@ -14,4 +14,4 @@ pub mod pipeline;
 
 pub use config::{Mode, MotionModelKind, SlamConfig};
 pub use events::{Event, EventSink};
-pub use pipeline::{RunResult, Slam, SlamError, run_log};
+pub use pipeline::{RunResult, Slam, SlamError, run_log, run_log_with_snapshots};

@@ -317,7 +317,21 @@ pub fn run_log(
     config: &SlamConfig,
     sink: &mut dyn EventSink,
 ) -> Result<RunResult, SlamError> {
+    run_log_with_snapshots(reader, config, None, sink)
+}
+
+/// [`run_log`], with a snapshot of each active submap every `snapshot_every`
+/// insertions (for live viewers).
+pub fn run_log_with_snapshots(
+    reader: Box<dyn LogReader + '_>,
+    config: &SlamConfig,
+    snapshot_every: Option<usize>,
+    sink: &mut dyn EventSink,
+) -> Result<RunResult, SlamError> {
     let mut slam = Slam::new(config)?;
+    if let Some(n) = snapshot_every {
+        slam = slam.with_snapshots_every(n);
+    }
     let mut selection = Selection::new(reader, config.input.clone());
     let mut count = 0u64;
     while let Some(msg) = selection.next_message()? {

@@ -168,19 +168,21 @@ pub fn run_to_dir(
         Event::Warning { message } => bar.println(format!("warning: {message}")),
         _ => {}
     };
-    let result =
-        map_log(reader, config, out, sink).with_context(|| format!("mapping {}", log.display()));
+    let result = map_log(reader, config, out, None, sink)
+        .with_context(|| format!("mapping {}", log.display()));
     bar.finish_and_clear();
     result
 }
 
 /// Runs SLAM on a log and writes every result file into `out` (each
-/// atomically); `on_event` sees every engine event. Shared by `run` and the
+/// atomically); `on_event` sees every engine event, with submap snapshots
+/// every `snapshot_every` insertions if given. Shared by `run` and the
 /// server's sessions.
 pub fn map_log(
     reader: Box<dyn LogReader + '_>,
     config: &SlamConfig,
     out: &Path,
+    snapshot_every: Option<usize>,
     mut on_event: impl FnMut(&Event),
 ) -> anyhow::Result<(slam::RunResult, Summary)> {
     let started = Instant::now();
@@ -193,7 +195,7 @@ pub fn map_log(
         }
         on_event(e);
     };
-    let result = slam::run_log(reader, config, &mut sink)?;
+    let result = slam::run_log_with_snapshots(reader, config, snapshot_every, &mut sink)?;
     let wall_s = started.elapsed().as_secs_f64();
     let map = result.map();
     let summary = Summary {

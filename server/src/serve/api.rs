@@ -359,28 +359,39 @@ pub async fn download(
         return Err(ApiError::new(StatusCode::NOT_FOUND, "no such file"));
     };
     let path = app.store.dir(id).join(name);
-    match tokio::fs::read(&path).await {
-        Ok(bytes) => Ok((
-            [
-                (header::CONTENT_TYPE, content_type.to_string()),
-                (
-                    header::CONTENT_DISPOSITION,
-                    format!("attachment; filename=\"{id}-{name}\""),
-                ),
-            ],
-            bytes,
-        )
-            .into_response()),
+    let bytes = match tokio::fs::read(&path).await {
+        Ok(bytes) => bytes,
+        // A running session: its latest state (rendering a map takes a
+        // moment, so off the async threads).
+        Err(_) if app.jobs.is_running(id) => {
+            let (jobs, id, name) = (app.jobs.clone(), id.to_string(), name);
+            tokio::task::spawn_blocking(move || jobs.live_file(&id, name))
+                .await
+                .map_err(|e| anyhow::anyhow!("rendering failed: {e}"))?
+                .ok_or_else(|| {
+                    ApiError::new(
+                        StatusCode::NOT_FOUND,
+                        "the session has no map yet, or this file is written at the end",
+                    )
+                })?
+        }
         Err(_) => {
-            let row = app.store.get(id)?;
-            let message = match row {
+            let message = match app.store.get(id)? {
                 None => "no such session",
-                Some(r) if r.state == State::Running || r.state == State::Queued => {
-                    "the session is still running; its results are written when it finishes"
-                }
                 Some(_) => "the session has no results",
             };
-            Err(ApiError::new(StatusCode::NOT_FOUND, message))
+            return Err(ApiError::new(StatusCode::NOT_FOUND, message));
         }
-    }
+    };
+    Ok((
+        [
+            (header::CONTENT_TYPE, content_type.to_string()),
+            (
+                header::CONTENT_DISPOSITION,
+                format!("attachment; filename=\"{id}-{name}\""),
+            ),
+        ],
+        bytes,
+    )
+        .into_response())
 }

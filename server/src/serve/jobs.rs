@@ -14,6 +14,7 @@ use mapwright_engine::slam::{Event, SlamConfig};
 use serde::Serialize;
 use tokio::sync::mpsc;
 
+use super::live::{LiveMap, SNAPSHOT_EVERY};
 use super::store::{State, Store};
 use crate::commands::run::map_log;
 
@@ -42,6 +43,7 @@ pub struct Progress {
 #[derive(Debug)]
 struct Job {
     progress: Mutex<Progress>,
+    live: Mutex<LiveMap>,
     cancel: Arc<AtomicBool>,
     consumed: Arc<AtomicU64>,
 }
@@ -130,6 +132,20 @@ impl Jobs {
         Some(p.clone())
     }
 
+    /// A result file of a running session, rendered from its latest state:
+    /// `map.pgm`, `map.yaml`, `map.png` or `trajectory.tum`.
+    pub fn live_file(&self, id: &str, name: &str) -> Option<Vec<u8>> {
+        let job = self.running().get(id).cloned()?;
+        let live = job.live.lock().unwrap_or_else(|p| p.into_inner());
+        match name {
+            "trajectory.tum" => Some(live.trajectory_tum().into_bytes()),
+            "map.pgm" => live.map().map(|m| m.to_pgm()),
+            "map.yaml" => live.map().map(|m| m.to_yaml("map.pgm").into_bytes()),
+            "map.png" => live.map().map(|m| m.to_png()),
+            _ => None,
+        }
+    }
+
     /// Whether a session is running.
     pub fn is_running(&self, id: &str) -> bool {
         self.running().contains_key(id)
@@ -156,6 +172,7 @@ impl Jobs {
                 bytes_total,
                 ..Progress::default()
             }),
+            live: Mutex::new(LiveMap::default()),
             cancel: Arc::new(AtomicBool::new(false)),
             consumed: Arc::new(AtomicU64::new(0)),
         });
@@ -213,6 +230,14 @@ impl Jobs {
         let reader = logs::open(reader)?;
         let store = &self.store;
         let sink = |e: &Event| {
+            if matches!(
+                e,
+                Event::SubmapUpdated { .. }
+                    | Event::Pose { node: Some(_), .. }
+                    | Event::GraphOptimized { .. }
+            ) {
+                job.live.lock().unwrap_or_else(|p| p.into_inner()).apply(e);
+            }
             let mut p = job.progress.lock().unwrap_or_else(|p| p.into_inner());
             match e {
                 Event::Progress {
@@ -236,7 +261,7 @@ impl Jobs {
                 _ => {}
             }
         };
-        let (_, summary) = map_log(reader, config, &store.dir(id), sink)?;
+        let (_, summary) = map_log(reader, config, &store.dir(id), Some(SNAPSHOT_EVERY), sink)?;
         Ok(serde_json::to_value(summary)?)
     }
 }

@@ -4,6 +4,7 @@
 
 pub mod api;
 pub mod jobs;
+pub mod live;
 pub mod store;
 
 use std::net::SocketAddr;
