@@ -21,7 +21,7 @@ use super::store::{State, valid_id};
 pub struct ApiError(StatusCode, String);
 
 impl ApiError {
-    fn new(status: StatusCode, message: impl Into<String>) -> Self {
+    pub(super) fn new(status: StatusCode, message: impl Into<String>) -> Self {
         Self(status, message.into())
     }
 }
@@ -71,7 +71,12 @@ fn authorize(app: &App, headers: &HeaderMap, write: bool) -> ApiResult<()> {
     }
 }
 
-fn checked_id(id: &str) -> ApiResult<&str> {
+/// Checks read access (open unless the server is private).
+pub(super) fn authorize_read(app: &App, headers: &HeaderMap) -> ApiResult<()> {
+    authorize(app, headers, false)
+}
+
+pub(super) fn checked_id(id: &str) -> ApiResult<&str> {
     if valid_id(id) {
         Ok(id)
     } else {

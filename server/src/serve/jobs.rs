@@ -12,11 +12,15 @@ use axum::body::Bytes;
 use mapwright_engine::logs;
 use mapwright_engine::slam::{Event, SlamConfig};
 use serde::Serialize;
-use tokio::sync::mpsc;
+use tokio::sync::{broadcast, mpsc};
 
-use super::live::{LiveMap, SNAPSHOT_EVERY};
+/// Items a viewer may fall behind by before it is sent a fresh snapshot.
+const VIEWER_BACKLOG: usize = 512;
+
+use super::live::{Item, LiveMap, SNAPSHOT_EVERY, snapshot_bytes};
 use super::store::{State, Store};
 use crate::commands::run::map_log;
+use mapwright_protocol::Frame;
 
 /// Progress of a running session.
 #[derive(Debug, Clone, Default, Serialize)]
@@ -44,6 +48,8 @@ pub struct Progress {
 struct Job {
     progress: Mutex<Progress>,
     live: Mutex<LiveMap>,
+    /// Live-view items for the session's viewers.
+    viewers: broadcast::Sender<Item>,
     cancel: Arc<AtomicBool>,
     consumed: Arc<AtomicU64>,
 }
@@ -146,6 +152,17 @@ impl Jobs {
         }
     }
 
+    /// A running session's viewer feed and its current snapshot, taken so
+    /// that no item falls between the two.
+    pub fn subscribe(&self, id: &str) -> Option<(broadcast::Receiver<Item>, Vec<Item>)> {
+        let job = self.running().get(id).cloned()?;
+        let live = job.live.lock().unwrap_or_else(|p| p.into_inner());
+        // Items are sent with the live lock held, so subscribing under it
+        // puts the snapshot exactly before the first item received.
+        let rx = job.viewers.subscribe();
+        Some((rx, live.snapshot()))
+    }
+
     /// Whether a session is running.
     pub fn is_running(&self, id: &str) -> bool {
         self.running().contains_key(id)
@@ -173,6 +190,7 @@ impl Jobs {
                 ..Progress::default()
             }),
             live: Mutex::new(LiveMap::default()),
+            viewers: broadcast::channel(VIEWER_BACKLOG).0,
             cancel: Arc::new(AtomicBool::new(false)),
             consumed: Arc::new(AtomicU64::new(0)),
         });
@@ -194,7 +212,6 @@ impl Jobs {
                     consumed: job.consumed.clone(),
                 };
                 let outcome = jobs.run(&id, &config, reader, &job);
-                jobs.running().remove(&id);
                 let stored = match outcome {
                     Ok(summary) => jobs
                         .store
@@ -211,6 +228,9 @@ impl Jobs {
                 if let Err(e) = stored {
                     tracing::error!("session {id}: cannot record the outcome: {e:#}");
                 }
+                // After the outcome is stored, so a viewer that sees the
+                // session stop reads its final state.
+                jobs.running().remove(&id);
             });
         if let Err(e) = spawned {
             self.running().remove(id);
@@ -230,13 +250,13 @@ impl Jobs {
         let reader = logs::open(reader)?;
         let store = &self.store;
         let sink = |e: &Event| {
-            if matches!(
-                e,
-                Event::SubmapUpdated { .. }
-                    | Event::Pose { node: Some(_), .. }
-                    | Event::GraphOptimized { .. }
-            ) {
-                job.live.lock().unwrap_or_else(|p| p.into_inner()).apply(e);
+            {
+                // Sent under the lock: see `subscribe`.
+                let mut live = job.live.lock().unwrap_or_else(|p| p.into_inner());
+                for item in live.apply_live(e) {
+                    // No viewer is not an error.
+                    let _ = job.viewers.send(item);
+                }
             }
             let mut p = job.progress.lock().unwrap_or_else(|p| p.into_inner());
             match e {
@@ -252,6 +272,12 @@ impl Jobs {
                         .filter(|&t| t > 0)
                         .map(|t| (100.0 * consumed as f64 / t as f64).min(100.0));
                     p.realtime_factor = log_time_s / started.elapsed().as_secs_f64().max(1e-9);
+                    let _ = job.viewers.send(Item::frame(&Frame::Progress {
+                        percent: p.percent,
+                        log_time_s: p.log_time_s,
+                        scans: p.scans,
+                        realtime_factor: p.realtime_factor,
+                    }));
                 }
                 Event::Pose { node: Some(n), .. } => p.nodes = *n as u64 + 1,
                 Event::LoopClosure { .. } => p.loop_closures += 1,
@@ -261,7 +287,15 @@ impl Jobs {
                 _ => {}
             }
         };
-        let (_, summary) = map_log(reader, config, &store.dir(id), Some(SNAPSHOT_EVERY), sink)?;
+        let (result, summary) =
+            map_log(reader, config, &store.dir(id), Some(SNAPSHOT_EVERY), sink)?;
+        // What a viewer of the finished session is sent.
+        let snapshot = {
+            let mut live = job.live.lock().unwrap_or_else(|p| p.into_inner());
+            live.finish(&result);
+            snapshot_bytes(&live.snapshot())
+        };
+        crate::commands::write_atomic(&store.dir(id).join("snapshot.bin"), &snapshot)?;
         Ok(serde_json::to_value(summary)?)
     }
 }

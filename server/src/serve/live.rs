@@ -1,16 +1,21 @@
 //! The latest state of a running session, built from engine events: submap
-//! snapshots, node poses and the last optimisation. It lets the REST API
-//! serve the map and trajectory of a session that is still running.
+//! snapshots, node poses, loop closures and the last optimisation. It lets
+//! the REST API serve the map and trajectory of a session that is still
+//! running, and turns engine events into live-view items
+//! ([`mapwright_protocol`] frames, tiles kept raw so that each viewer's
+//! connection can send deltas against what it already has).
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use mapwright_engine::eval::write_tum;
 use mapwright_engine::geometry::Rigid2;
+use mapwright_engine::geometry::xyt;
 use mapwright_engine::grid::ProbabilityGrid;
 use mapwright_engine::grid::export::{OccupancyMap, merge};
 use mapwright_engine::grid::submaps::Submap;
 use mapwright_engine::slam::Event;
+use mapwright_protocol::{Frame, Pose, encode};
 
 /// Insertions between submap snapshots sent by the engine.
 pub const SNAPSHOT_EVERY: usize = 10;
@@ -25,6 +30,68 @@ pub struct LiveMap {
     /// The last optimisation: node and submap global poses.
     optimized_nodes: Vec<(i64, Rigid2)>,
     optimized_submaps: Vec<Rigid2>,
+    /// Loop closures: (node, submap, score).
+    loop_closures: Vec<(u32, u32, f32)>,
+}
+
+/// A submap grid as one byte per cell (see the protocol's cell encoding).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TileData {
+    /// Submap id.
+    pub id: u32,
+    /// Global submap pose.
+    pub pose: Pose,
+    /// Local submap pose.
+    pub local_pose: Pose,
+    /// Cell size, m.
+    pub resolution: f64,
+    /// Local coordinates of cell (0, 0)'s lower-left corner.
+    pub origin: (f64, f64),
+    /// Columns.
+    pub width: u32,
+    /// Rows.
+    pub height: u32,
+    /// Finished.
+    pub finished: bool,
+    /// The cells.
+    pub cells: Arc<Vec<u8>>,
+}
+
+/// One thing to send to live viewers.
+#[derive(Debug, Clone)]
+pub enum Item {
+    /// An encoded frame, the same for every viewer.
+    Frame(Arc<Vec<u8>>),
+    /// A submap tile, encoded per viewer (whole or as a delta).
+    Tile(Arc<TileData>),
+}
+
+impl Item {
+    /// An item of an encoded frame.
+    pub fn frame(f: &Frame) -> Self {
+        Self::Frame(Arc::new(encode(f)))
+    }
+}
+
+/// The protocol's pose of a rigid transform.
+pub fn pose(r: &Rigid2) -> Pose {
+    let (x, y, theta) = xyt(r);
+    Pose { x, y, theta }
+}
+
+/// Cells as bytes: 0 unknown, else 1 + round(254 p).
+fn tile_cells(grid: &ProbabilityGrid) -> Vec<u8> {
+    let l = grid.limits();
+    let mut out = Vec::with_capacity((l.width * l.height) as usize);
+    for y in 0..l.height {
+        for x in 0..l.width {
+            out.push(
+                grid.probability((x, y))
+                    .map_or(0, |p| 1 + (p.clamp(0.0, 1.0) * 254.0).round() as u8),
+            );
+        }
+    }
+    out
 }
 
 impl LiveMap {
@@ -51,8 +118,136 @@ impl LiveMap {
                 self.optimized_nodes.clone_from(nodes);
                 self.optimized_submaps.clone_from(submaps);
             }
+            Event::LoopClosure {
+                node,
+                submap,
+                score,
+            } => self
+                .loop_closures
+                .push((*node as u32, *submap as u32, *score as f32)),
             _ => {}
         }
+    }
+
+    /// Takes in an event and returns what live viewers should get for it.
+    pub fn apply_live(&mut self, e: &Event) -> Vec<Item> {
+        self.apply(e);
+        match e {
+            Event::Pose {
+                time_ns,
+                local_pose,
+                node,
+                score,
+                points,
+            } => vec![Item::frame(&Frame::Pose {
+                time_ns: *time_ns,
+                pose: pose(&(self.correction() * local_pose)),
+                node: node.map(|n| n as u32),
+                score: *score as f32,
+                points: *points as u32,
+            })],
+            Event::SubmapUpdated { id, .. } => self.tile(*id).map(Item::Tile).into_iter().collect(),
+            Event::GraphOptimized { is_final, .. } => vec![self.graph_item(*is_final)],
+            Event::LoopClosure {
+                node,
+                submap,
+                score,
+            } => vec![Item::frame(&Frame::LoopClosure {
+                node: *node as u32,
+                submap: *submap as u32,
+                score: *score as f32,
+            })],
+            Event::FilterUpdate { time_ns, update } => vec![Item::frame(&Frame::Filter {
+                time_ns: *time_ns,
+                sensor: update.sensor.to_string(),
+                innovation: update.innovation.clone(),
+                nis: update.nis,
+                nis_bound: update.nis_bound,
+                gated: update.gated,
+                q_diag: update.q_diag.to_vec(),
+                r_diag: update.r_diag.clone(),
+                p_diag: update.p_diag.to_vec(),
+            })],
+            _ => Vec::new(),
+        }
+    }
+
+    fn submap_global(&self, id: usize, local: &Rigid2) -> Rigid2 {
+        self.optimized_submaps
+            .get(id)
+            .copied()
+            .unwrap_or_else(|| self.correction() * local)
+    }
+
+    fn tile(&self, id: usize) -> Option<Arc<TileData>> {
+        let (local, grid, _, finished) = self.submaps.get(&id)?;
+        let l = grid.limits();
+        Some(Arc::new(TileData {
+            id: id as u32,
+            pose: pose(&self.submap_global(id, local)),
+            local_pose: pose(local),
+            resolution: l.resolution,
+            origin: (l.origin_x, l.origin_y),
+            width: l.width.max(0) as u32,
+            height: l.height.max(0) as u32,
+            finished: *finished,
+            cells: Arc::new(tile_cells(grid)),
+        }))
+    }
+
+    fn graph_item(&self, is_final: bool) -> Item {
+        let submaps = (0..self.optimized_submaps.len().max(self.submaps.len()))
+            .map(|i| match self.submaps.get(&i) {
+                Some((local, ..)) => pose(&self.submap_global(i, local)),
+                None => self.optimized_submaps.get(i).map(pose).unwrap_or_default(),
+            })
+            .collect();
+        Item::frame(&Frame::Graph {
+            nodes: self
+                .trajectory()
+                .iter()
+                .map(|(t, p)| (*t, pose(p)))
+                .collect(),
+            submaps,
+            is_final,
+        })
+    }
+
+    /// Takes in the final result: every submap's last grid and the final
+    /// optimised poses.
+    pub fn finish(&mut self, result: &mapwright_engine::slam::RunResult) {
+        for sub in &result.submaps {
+            self.submaps.insert(
+                sub.id,
+                (
+                    sub.local_pose,
+                    Arc::new(sub.grid.clone()),
+                    sub.num_range_data,
+                    true,
+                ),
+            );
+        }
+        self.optimized_submaps.clone_from(&result.submap_poses);
+        self.optimized_nodes.clone_from(&result.trajectory);
+    }
+
+    /// Everything a viewer needs to draw the session as it is now, without
+    /// the session header and the end marker.
+    pub fn snapshot(&self) -> Vec<Item> {
+        let mut out: Vec<Item> = self
+            .submaps
+            .keys()
+            .filter_map(|&id| self.tile(id).map(Item::Tile))
+            .collect();
+        out.push(self.graph_item(false));
+        out.extend(self.loop_closures.iter().map(|&(node, submap, score)| {
+            Item::frame(&Frame::LoopClosure {
+                node,
+                submap,
+                score,
+            })
+        }));
+        out
     }
 
     /// The local → global correction of the newest optimised node, applied
@@ -114,4 +309,58 @@ impl LiveMap {
         let refs: Vec<&Submap> = submaps.iter().collect();
         Some(merge(&refs, &poses, resolution))
     }
+}
+
+/// Encodes a tile for a viewer that already has `previous` (the cells it was
+/// last sent for this submap): a delta when the geometry is unchanged.
+pub fn encode_tile(t: &TileData, previous: Option<&TileData>) -> Vec<u8> {
+    use mapwright_protocol::{Tile, TileCells, deflate, delta};
+    let same = previous.filter(|p| {
+        (p.width, p.height, p.origin, p.resolution) == (t.width, t.height, t.origin, t.resolution)
+    });
+    let cells = match same {
+        Some(p) => TileCells::Delta(delta(&p.cells, &t.cells)),
+        None => TileCells::Full(deflate(&t.cells)),
+    };
+    encode(&Frame::Submap(Tile {
+        id: t.id,
+        pose: t.pose,
+        local_pose: t.local_pose,
+        resolution: t.resolution,
+        origin: t.origin,
+        width: t.width,
+        height: t.height,
+        finished: t.finished,
+        cells,
+    }))
+}
+
+/// Writes a snapshot as length-prefixed frames (u32 little-endian length,
+/// then the frame), tiles whole: what a viewer of a finished session gets.
+pub fn snapshot_bytes(items: &[Item]) -> Vec<u8> {
+    let mut out = Vec::new();
+    for item in items {
+        let frame = match item {
+            Item::Frame(f) => f.as_ref().clone(),
+            Item::Tile(t) => encode_tile(t, None),
+        };
+        out.extend_from_slice(&(frame.len() as u32).to_le_bytes());
+        out.extend_from_slice(&frame);
+    }
+    out
+}
+
+/// Reads what [`snapshot_bytes`] wrote; stops at the first damaged record.
+pub fn snapshot_frames(bytes: &[u8]) -> Vec<Vec<u8>> {
+    let mut out = Vec::new();
+    let mut rest = bytes;
+    while rest.len() >= 4 {
+        let n = u32::from_le_bytes([rest[0], rest[1], rest[2], rest[3]]) as usize;
+        let Some(frame) = rest.get(4..4 + n) else {
+            break;
+        };
+        out.push(frame.to_vec());
+        rest = &rest[4 + n..];
+    }
+    out
 }

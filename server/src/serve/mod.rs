@@ -6,6 +6,7 @@ pub mod api;
 pub mod jobs;
 pub mod live;
 pub mod store;
+pub mod viewer;
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -63,6 +64,7 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/api/sessions/{id}", get(api::get).delete(api::delete))
         .route("/api/sessions/{id}/log", put(api::upload))
         .route("/api/sessions/{id}/rerun", post(api::rerun))
+        .route("/api/sessions/{id}/live", get(viewer::live))
         .route("/api/sessions/{id}/{file}", get(api::download))
         .with_state(app)
 }

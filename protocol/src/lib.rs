@@ -1,0 +1,383 @@
+//! The live-view wire format of Mapwright: what `GET /api/sessions/{id}/live`
+//! sends over its WebSocket, shared by the server (encoding) and the web app
+//! (decoding).
+//!
+//! # Encoding, version 1
+//!
+//! Every WebSocket message is one binary frame:
+//!
+//! | bytes | content |
+//! |---|---|
+//! | 0 | [`VERSION`] (1) |
+//! | 1.. | a [`Frame`] in [postcard](https://docs.rs/postcard) encoding (serde; enum variants as a varint index in declaration order, integers as varints, floats little-endian, sequences length-prefixed) |
+//!
+//! A viewer gets a snapshot on connect — [`Frame::Session`], every submap as
+//! a full [`Frame::Submap`], [`Frame::Graph`] with all node poses, the loop
+//! closures, then [`Frame::SnapshotEnd`] — and incremental frames after that.
+//! A viewer that falls behind is sent a fresh snapshot instead of the
+//! frames it missed. New frame kinds are appended (older decoders reject
+//! them with [`DecodeError`]); any other change bumps [`VERSION`].
+//!
+//! Submap cells are one byte each: 0 unknown, otherwise 1–255 for an
+//! occupancy probability of (v − 1) / 254. A [`Tile`] carries them deflated,
+//! either whole or as the XOR with the previous tile of the same submap and
+//! geometry ([`TileCells::Delta`]), which is mostly zeros and compresses to
+//! little.
+//!
+//! ```
+//! use mapwright_protocol::{Frame, decode, encode};
+//! let f = Frame::LoopClosure { node: 7, submap: 2, score: 0.61 };
+//! assert_eq!(decode(&encode(&f)).unwrap(), f);
+//! ```
+
+use std::io::{Read, Write};
+
+use serde::{Deserialize, Serialize};
+
+/// The encoding version, the first byte of every frame.
+pub const VERSION: u8 = 1;
+
+/// Largest decompressed tile, bytes (a 4096 × 4096 submap).
+pub const MAX_TILE_CELLS: usize = 4096 * 4096;
+
+/// A planar pose.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct Pose {
+    /// x, m.
+    pub x: f64,
+    /// y, m.
+    pub y: f64,
+    /// Heading, rad.
+    pub theta: f64,
+}
+
+/// Where a session stands (sent first and whenever it changes).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct SessionInfo {
+    /// Session id.
+    pub id: String,
+    /// Name.
+    pub name: String,
+    /// Mode (`baseline`, …).
+    pub mode: String,
+    /// State (`created`, `queued`, `running`, `finished`, `failed`, `interrupted`).
+    pub state: String,
+    /// Error of a failed run.
+    pub error: Option<String>,
+}
+
+/// A submap grid, whole or as a delta.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Tile {
+    /// Submap id.
+    pub id: u32,
+    /// Global pose of the submap (optimised when known).
+    pub pose: Pose,
+    /// The submap's pose in the local SLAM frame. The grid is in
+    /// local-frame coordinates: a grid point p is at pose · local_pose⁻¹ · p
+    /// globally (and stays so when [`Frame::Graph`] moves the submap).
+    pub local_pose: Pose,
+    /// Cell size, m.
+    pub resolution: f64,
+    /// Local-frame coordinates of the lower-left corner of cell (0, 0), m.
+    pub origin: (f64, f64),
+    /// Columns.
+    pub width: u32,
+    /// Rows (row 0 at the bottom).
+    pub height: u32,
+    /// No more scans go in.
+    pub finished: bool,
+    /// Deflated cells.
+    pub cells: TileCells,
+}
+
+/// Deflated cell bytes, row-major from the bottom row.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum TileCells {
+    /// The cells themselves.
+    Full(Vec<u8>),
+    /// XOR with the previous tile of this submap (same geometry).
+    Delta(Vec<u8>),
+}
+
+/// One live-view message.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Frame {
+    /// The session's identity and state.
+    Session(SessionInfo),
+    /// A scan was matched.
+    Pose {
+        /// Scan time, ns.
+        time_ns: i64,
+        /// Global pose (the local pose corrected by the last optimisation).
+        pose: Pose,
+        /// The node it became, if any.
+        node: Option<u32>,
+        /// Match score.
+        score: f32,
+        /// Points used for matching.
+        points: u32,
+    },
+    /// A submap changed.
+    Submap(Tile),
+    /// The pose graph was optimised: every node and submap pose.
+    Graph {
+        /// Node times (ns) and global poses.
+        nodes: Vec<(i64, Pose)>,
+        /// Submap global poses, by id.
+        submaps: Vec<Pose>,
+        /// The final optimisation of the run.
+        is_final: bool,
+    },
+    /// A loop closure was found.
+    LoopClosure {
+        /// Node index.
+        node: u32,
+        /// Submap id.
+        submap: u32,
+        /// Match score.
+        score: f32,
+    },
+    /// A fusion filter update (UKF / AUKF motion models).
+    Filter {
+        /// Measurement time, ns.
+        time_ns: i64,
+        /// `odometry` or `pose`.
+        sensor: String,
+        /// Innovation.
+        innovation: Vec<f64>,
+        /// Normalised innovation squared.
+        nis: f64,
+        /// The gate's χ² bound, if gating is on.
+        nis_bound: Option<f64>,
+        /// The gate fired.
+        gated: bool,
+        /// diag Q (rates per second).
+        q_diag: Vec<f64>,
+        /// diag R.
+        r_diag: Vec<f64>,
+        /// diag P.
+        p_diag: Vec<f64>,
+    },
+    /// Progress through the log.
+    Progress {
+        /// Percent of the log consumed, when known.
+        percent: Option<f64>,
+        /// Log time reached, s.
+        log_time_s: f64,
+        /// Scans processed.
+        scans: u64,
+        /// Log time / wall time.
+        realtime_factor: f64,
+    },
+    /// The snapshot sent on connect (or after falling behind) is complete.
+    SnapshotEnd,
+}
+
+/// A frame that cannot be decoded.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum DecodeError {
+    /// Empty message.
+    #[error("empty frame")]
+    Empty,
+    /// Another encoding version.
+    #[error("frame version {0}, this viewer reads version {VERSION}")]
+    Version(u8),
+    /// Malformed payload.
+    #[error("malformed frame: {0}")]
+    Malformed(String),
+    /// A tile whose cells do not match its size.
+    #[error("tile {0}: {1}")]
+    Tile(u32, String),
+}
+
+/// Encodes a frame.
+pub fn encode(frame: &Frame) -> Vec<u8> {
+    let mut out = vec![VERSION];
+    // Serialising these types to a Vec cannot fail.
+    out.extend(postcard::to_allocvec(frame).unwrap_or_default());
+    out
+}
+
+/// Decodes a frame.
+pub fn decode(bytes: &[u8]) -> Result<Frame, DecodeError> {
+    let (&version, payload) = bytes.split_first().ok_or(DecodeError::Empty)?;
+    if version != VERSION {
+        return Err(DecodeError::Version(version));
+    }
+    postcard::from_bytes(payload).map_err(|e| DecodeError::Malformed(e.to_string()))
+}
+
+/// Deflates cell bytes.
+pub fn deflate(cells: &[u8]) -> Vec<u8> {
+    let mut e = flate2::write::DeflateEncoder::new(Vec::new(), flate2::Compression::fast());
+    // Writing to a Vec cannot fail.
+    let _ = e.write_all(cells);
+    e.finish().unwrap_or_default()
+}
+
+/// The cells of `tile`, given the previous cells of the same submap for a
+/// delta. Never inflates past the tile's declared size.
+pub fn tile_cells(tile: &Tile, previous: Option<&[u8]>) -> Result<Vec<u8>, DecodeError> {
+    let n = tile.width as usize * tile.height as usize;
+    if n > MAX_TILE_CELLS {
+        return Err(DecodeError::Tile(
+            tile.id,
+            format!("{n} cells is over the limit"),
+        ));
+    }
+    let (bytes, delta) = match &tile.cells {
+        TileCells::Full(b) => (b, false),
+        TileCells::Delta(b) => (b, true),
+    };
+    let mut cells = Vec::with_capacity(n);
+    flate2::read::DeflateDecoder::new(&bytes[..])
+        .take(n as u64 + 1)
+        .read_to_end(&mut cells)
+        .map_err(|e| DecodeError::Tile(tile.id, e.to_string()))?;
+    if cells.len() != n {
+        return Err(DecodeError::Tile(
+            tile.id,
+            format!("{} cells for {}×{}", cells.len(), tile.width, tile.height),
+        ));
+    }
+    if delta {
+        let prev = previous
+            .filter(|p| p.len() == n)
+            .ok_or_else(|| DecodeError::Tile(tile.id, "a delta without its base".into()))?;
+        for (c, p) in cells.iter_mut().zip(prev) {
+            *c ^= p;
+        }
+    }
+    Ok(cells)
+}
+
+/// The XOR of two equal-length cell arrays, deflated: a delta tile's cells.
+pub fn delta(previous: &[u8], cells: &[u8]) -> Vec<u8> {
+    let xor: Vec<u8> = previous.iter().zip(cells).map(|(a, b)| a ^ b).collect();
+    deflate(&xor)
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    fn tile(cells: TileCells) -> Tile {
+        Tile {
+            id: 3,
+            pose: Pose {
+                x: 1.0,
+                y: -2.0,
+                theta: 0.5,
+            },
+            local_pose: Pose::default(),
+            resolution: 0.05,
+            origin: (-10.0, -5.0),
+            width: 40,
+            height: 30,
+            finished: false,
+            cells,
+        }
+    }
+
+    #[test]
+    fn every_frame_kind_round_trips() {
+        let cells: Vec<u8> = (0..1200u32).map(|i| (i % 7) as u8).collect();
+        let frames = vec![
+            Frame::Session(SessionInfo {
+                id: "0123456789abcdef".into(),
+                name: "n".into(),
+                mode: "baseline".into(),
+                state: "running".into(),
+                error: None,
+            }),
+            Frame::Pose {
+                time_ns: -5,
+                pose: Pose::default(),
+                node: Some(4),
+                score: 0.5,
+                points: 200,
+            },
+            Frame::Submap(tile(TileCells::Full(deflate(&cells)))),
+            Frame::Graph {
+                nodes: vec![
+                    (1, Pose::default()),
+                    (
+                        2,
+                        Pose {
+                            x: 1.0,
+                            y: 2.0,
+                            theta: 3.0,
+                        },
+                    ),
+                ],
+                submaps: vec![Pose::default()],
+                is_final: true,
+            },
+            Frame::LoopClosure {
+                node: 1,
+                submap: 0,
+                score: 0.7,
+            },
+            Frame::Filter {
+                time_ns: 9,
+                sensor: "odometry".into(),
+                innovation: vec![0.1, -0.2],
+                nis: 1.5,
+                nis_bound: Some(5.99),
+                gated: false,
+                q_diag: vec![1.0; 6],
+                r_diag: vec![0.1, 0.2],
+                p_diag: vec![0.5; 6],
+            },
+            Frame::Progress {
+                percent: Some(50.0),
+                log_time_s: 10.0,
+                scans: 3,
+                realtime_factor: 20.0,
+            },
+            Frame::SnapshotEnd,
+        ];
+        for f in frames {
+            let bytes = encode(&f);
+            assert_eq!(bytes[0], VERSION);
+            assert_eq!(decode(&bytes).unwrap(), f);
+        }
+    }
+
+    #[test]
+    fn tiles_decode_whole_and_as_deltas() {
+        let a: Vec<u8> = (0..1200u32).map(|i| (i % 7) as u8).collect();
+        let mut b = a.clone();
+        b[17] = 200;
+        b[1100] = 9;
+        assert_eq!(
+            tile_cells(&tile(TileCells::Full(deflate(&a))), None).unwrap(),
+            a
+        );
+        let d = tile(TileCells::Delta(delta(&a, &b)));
+        assert_eq!(tile_cells(&d, Some(&a)).unwrap(), b);
+        assert!(matches!(tile_cells(&d, None), Err(DecodeError::Tile(3, _))));
+    }
+
+    #[test]
+    fn bad_frames_are_errors() {
+        assert_eq!(decode(&[]), Err(DecodeError::Empty));
+        assert_eq!(decode(&[2, 0]), Err(DecodeError::Version(2)));
+        assert!(matches!(decode(&[1, 200]), Err(DecodeError::Malformed(_))));
+        // A tile that claims more cells than it carries, or a deflate bomb
+        // beyond its declared size.
+        let bomb = deflate(&vec![0u8; 10_000]);
+        assert!(tile_cells(&tile(TileCells::Full(bomb)), None).is_err());
+        let mut huge = tile(TileCells::Full(vec![]));
+        huge.width = 1 << 16;
+        huge.height = 1 << 16;
+        assert!(tile_cells(&huge, None).is_err());
+        // Truncations of every frame never panic.
+        let f = encode(&Frame::Submap(tile(TileCells::Full(deflate(&[1; 1200])))));
+        for n in 0..f.len() {
+            let _ = decode(&f[..n]);
+        }
+    }
+}

@@ -1,0 +1,189 @@
+//! The live view end to end: a real `mapwright serve`, a real WebSocket
+//! viewer decoding every frame with the protocol crate the web app uses.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::collections::HashMap;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::TcpStream;
+use std::process::{Child, Command, Stdio};
+
+use futures_util::StreamExt;
+use mapwright_protocol::{Frame, decode, tile_cells};
+use tokio_tungstenite::tungstenite::Message;
+
+struct Server {
+    child: Child,
+    addr: String,
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn start(data: &std::path::Path) -> Server {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_mapwright"))
+        .args(["serve", "--addr", "127.0.0.1:0", "--data"])
+        .arg(data)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let addr = line
+        .split("http://")
+        .nth(1)
+        .unwrap()
+        .trim()
+        .trim_end_matches('/')
+        .to_string();
+    Server { child, addr }
+}
+
+/// A minimal HTTP/1.1 request; returns status and body.
+fn http(addr: &str, method: &str, path: &str, body: &[u8]) -> (u16, Vec<u8>) {
+    let mut s = TcpStream::connect(addr).unwrap();
+    write!(
+        s,
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
+        body.len()
+    )
+    .unwrap();
+    s.write_all(body).unwrap();
+    let mut out = Vec::new();
+    s.read_to_end(&mut out).unwrap();
+    let split = out.windows(4).position(|w| w == b"\r\n\r\n").unwrap();
+    let head = String::from_utf8_lossy(&out[..split]).to_string();
+    let status = head.split_whitespace().nth(1).unwrap().parse().unwrap();
+    (status, out[split + 4..].to_vec())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_viewer_watches_a_run_and_gets_the_final_state() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = start(dir.path());
+    let (status, body) = http(
+        &server.addr,
+        "POST",
+        "/api/sessions",
+        br#"{"name": "live"}"#,
+    );
+    assert_eq!(status, 201);
+    let id = serde_json::from_slice::<serde_json::Value>(&body).unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+
+    // Connect before the log arrives.
+    let url = format!("ws://{}/api/sessions/{id}/live", server.addr);
+    let (mut ws, _) = tokio_tungstenite::connect_async(url).await.unwrap();
+
+    let sample = std::fs::read(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../assets/sample/aces-first-300s.clf.gz"
+    ))
+    .unwrap();
+    let addr = server.addr.clone();
+    let log_path = format!("/api/sessions/{id}/log");
+    let upload = std::thread::spawn(move || http(&addr, "PUT", &log_path, &sample));
+
+    let mut frames = Vec::new();
+    let mut states = Vec::new();
+    // Until the session reports finished and its final snapshot is complete.
+    let mut finished = false;
+    while let Some(msg) = tokio::time::timeout(std::time::Duration::from_secs(120), ws.next())
+        .await
+        .expect("frames keep coming")
+    {
+        let Message::Binary(bytes) = msg.unwrap() else {
+            continue;
+        };
+        let frame = decode(&bytes).expect("every frame decodes");
+        match &frame {
+            Frame::Session(s) => {
+                finished = s.state == "finished";
+                states.push(s.state.clone());
+            }
+            Frame::SnapshotEnd if finished => break,
+            _ => {}
+        }
+        frames.push(frame);
+    }
+    assert_eq!(upload.join().unwrap().0, 202);
+    assert_eq!(states.first().map(String::as_str), Some("created"));
+    assert!(states.iter().any(|s| s == "running"), "{states:?}");
+
+    // Split at the last Session frame: live part and final snapshot.
+    let last_session = frames
+        .iter()
+        .rposition(|f| matches!(f, Frame::Session(_)))
+        .unwrap();
+    let (live, last) = frames.split_at(last_session);
+    let poses = live
+        .iter()
+        .filter(|f| matches!(f, Frame::Pose { .. }))
+        .count();
+    let loops = live
+        .iter()
+        .filter(|f| matches!(f, Frame::LoopClosure { .. }))
+        .count();
+    assert!(poses > 1000, "{poses} poses seen live");
+    assert!(loops > 10, "{loops} loop closures seen live");
+
+    // Replaying the live tiles (deltas on their bases) gives, for every
+    // finished submap, exactly the cells the final snapshot sends whole.
+    let mut cells: HashMap<u32, Vec<u8>> = HashMap::new();
+    let mut finished_live = HashMap::new();
+    for f in live {
+        if let Frame::Submap(t) = f {
+            let c = tile_cells(t, cells.get(&t.id).map(Vec::as_slice)).unwrap();
+            if t.finished {
+                finished_live.insert(t.id, c.clone());
+            }
+            cells.insert(t.id, c);
+        }
+    }
+    let final_tiles: Vec<_> = last
+        .iter()
+        .filter_map(|f| match f {
+            Frame::Submap(t) => Some(t),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(final_tiles.len(), 8, "the sample makes 8 submaps");
+    assert!(finished_live.len() >= 6);
+    for t in &final_tiles {
+        if let Some(c) = finished_live.get(&t.id) {
+            assert_eq!(&tile_cells(t, None).unwrap(), c, "submap {}", t.id);
+        }
+    }
+    let Some(Frame::Graph { nodes, submaps, .. }) =
+        last.iter().find(|f| matches!(f, Frame::Graph { .. }))
+    else {
+        panic!("no graph in the final snapshot");
+    };
+    assert_eq!((nodes.len(), submaps.len()), (694, 8));
+    // The same node poses as the trajectory download.
+    let (status, tum) = http(
+        &server.addr,
+        "GET",
+        &format!("/api/sessions/{id}/trajectory.tum"),
+        b"",
+    );
+    assert_eq!(status, 200);
+    let rows: Vec<Vec<f64>> = String::from_utf8(tum)
+        .unwrap()
+        .lines()
+        .map(|l| l.split_whitespace().map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), nodes.len());
+    for (row, (t, p)) in rows.iter().zip(nodes) {
+        assert!((row[0] - *t as f64 * 1e-9).abs() < 1e-6);
+        assert!((row[1] - p.x).abs() < 1e-5 && (row[2] - p.y).abs() < 1e-5);
+    }
+}
