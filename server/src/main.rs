@@ -31,6 +31,8 @@ enum Command {
     Fuse(commands::fuse::Args),
     /// Serve the web app and the REST API: sessions, uploads, downloads.
     Serve(serve::Args),
+    /// Replay a log to a server in real time, as a robot would.
+    Stream(commands::stream::Args),
     /// The fusion experiment: plain fusion, UKF and AUKF on simulated IMU and odometry.
     Simulate(commands::simulate::Args),
 }
@@ -52,6 +54,7 @@ fn main() -> ExitCode {
         Command::Bench(args) => commands::bench::run(args),
         Command::Fuse(args) => commands::fuse::run(args),
         Command::Serve(args) => serve::run(args),
+        Command::Stream(args) => commands::stream::run(args),
         Command::Simulate(args) => commands::simulate::run(args),
     };
     match result {

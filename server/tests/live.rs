@@ -187,3 +187,40 @@ async fn a_viewer_watches_a_run_and_gets_the_final_state() {
         assert!((row[1] - p.x).abs() < 1e-5 && (row[2] - p.y).abs() < 1e-5);
     }
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_ingest_frames_fail_the_session_with_a_clear_error() {
+    use futures_util::SinkExt;
+    let dir = tempfile::tempdir().unwrap();
+    let server = start(dir.path());
+    let (_, body) = http(
+        &server.addr,
+        "POST",
+        "/api/sessions",
+        br#"{"name": "bad robot"}"#,
+    );
+    let id = serde_json::from_slice::<serde_json::Value>(&body).unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let url = format!("ws://{}/api/sessions/{id}/ingest", server.addr);
+    let (mut ws, _) = tokio_tungstenite::connect_async(url).await.unwrap();
+    ws.send(Message::Binary(vec![9u8, 0, 0, 0].into()))
+        .await
+        .unwrap();
+    let _ = ws.close(None).await;
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    loop {
+        let (_, body) = http(&server.addr, "GET", &format!("/api/sessions/{id}"), b"");
+        let s: serde_json::Value = serde_json::from_slice(&body).unwrap();
+        if s["state"] == "failed" {
+            let e = s["error"].as_str().unwrap();
+            assert!(e.contains("framing version 9"), "{e}");
+            break;
+        }
+        assert!(std::time::Instant::now() < deadline, "{s}");
+        tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+    }
+    // The server is still up for everyone else.
+    assert_eq!(http(&server.addr, "GET", "/api/sessions", b"").0, 200);
+}

@@ -259,3 +259,26 @@ def test_a_run_cut_by_a_restart_is_interrupted_and_reruns(tmp_path):
         assert s.request("GET", f"/api/sessions/{done}/trajectory.tum")[1] == tum_before
     finally:
         s.stop()
+
+
+def test_a_streamed_robot_log_maps_like_an_upload(server, mapwright, tmp_path, data):
+    """`mapwright stream` replays the sample over the ingest WebSocket (as
+    fast as it can); the session's trajectory meets the same ACES relation
+    bar as the engine's own test on this log."""
+    url = f"http://{server.host}:{server.port}"
+    out = mapwright("stream", SAMPLE, "--to", url, "--rate", "0", "--token", TOKEN).stdout
+    sid = out.split("into session ")[1].split()[0]
+    s = server.wait(sid)
+    assert s["state"] == "finished", s
+    assert s["summary"]["scans"] == 1852
+    status, tum = server.request("GET", f"/api/sessions/{sid}/trajectory.tum")
+    assert status == 200
+    (tmp_path / "t.tum").write_bytes(tum)
+    e = json.loads(mapwright("eval", tmp_path / "t.tum", "--relations",
+                             data / "aces" / "aces.relations", "--json").stdout)
+    assert e["relations"] > 250 and e["trans_abs_mean_m"] < 0.06 and e["rot_abs_mean_deg"] < 1.0, e
+    # Streaming into a session that has a log is refused.
+    status, _ = server.request("GET", f"/api/sessions/{sid}/ingest", headers=AUTH)
+    assert status in (400, 409), status
+    status, api = server.json("GET", "/api/openapi.json")
+    assert status == 200 and "/api/sessions/{id}/ingest" in api["paths"]

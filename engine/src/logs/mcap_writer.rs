@@ -97,6 +97,82 @@ impl<W: Write + Seek> Out<W> {
     }
 }
 
+/// One message as ROS 2 writes it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ros2Record {
+    /// Output topic.
+    pub topic: String,
+    /// ROS 2 type name.
+    pub type_name: &'static str,
+    /// CDR payload.
+    pub cdr: Vec<u8>,
+}
+
+/// A message of stream `topic` as ROS 2 records: itself, plus the odometry
+/// pose a CARMEN scan carries (on [`SCAN_ODOM_TOPIC`]); none for types
+/// without a ROS 2 equivalent here. Shared by `convert` and `stream`.
+pub fn ros2_records(topic: &str, msg: &super::Message) -> Vec<Ros2Record> {
+    let topic = output_topic(topic);
+    let t = msg.time_ns;
+    let rec = |topic: &str, type_name, cdr| Ros2Record {
+        topic: topic.to_string(),
+        type_name,
+        cdr,
+    };
+    match &msg.data {
+        MessageData::Scan(scan) => {
+            let mut out = Vec::with_capacity(2);
+            if let Some(p) = scan.odom_pose {
+                let odom = Odometry {
+                    frame_id: "odom".into(),
+                    child_frame_id: "base_link".into(),
+                    position: crate::sensor::Vector3 {
+                        x: p.x,
+                        y: p.y,
+                        z: 0.0,
+                    },
+                    orientation: crate::sensor::Quaternion::from_yaw(p.theta),
+                    ..Default::default()
+                };
+                out.push(rec(
+                    SCAN_ODOM_TOPIC,
+                    ros_msgs::ODOMETRY,
+                    ros_msgs::encode_odometry(t, &odom),
+                ));
+            }
+            out.push(rec(
+                &topic,
+                ros_msgs::LASER_SCAN,
+                ros_msgs::encode_scan(t, scan),
+            ));
+            out
+        }
+        MessageData::Imu(imu) => vec![rec(&topic, ros_msgs::IMU, ros_msgs::encode_imu(t, imu))],
+        MessageData::Odometry(odom) => {
+            vec![rec(
+                &topic,
+                ros_msgs::ODOMETRY,
+                ros_msgs::encode_odometry(t, odom),
+            )]
+        }
+        MessageData::Transforms { transforms, .. } => {
+            vec![rec(
+                &topic,
+                ros_msgs::TF_MESSAGE,
+                ros_msgs::encode_tf(transforms),
+            )]
+        }
+        MessageData::NavSatFix(fix) => {
+            vec![rec(
+                &topic,
+                ros_msgs::NAV_SAT_FIX,
+                ros_msgs::encode_nav_sat_fix(t, fix),
+            )]
+        }
+        MessageData::Other(_) => Vec::new(),
+    }
+}
+
 /// Converts everything `reader` yields into an MCAP written to `out`.
 pub fn convert<W: Write + Seek>(
     reader: &mut dyn LogReader,
@@ -116,61 +192,13 @@ pub fn convert<W: Write + Seek>(
     };
     while let Some(msg) = reader.next_message()? {
         let info = &reader.streams()[msg.stream];
-        let topic = output_topic(&info.topic);
-        let t = msg.time_ns;
-        match &msg.data {
-            MessageData::Scan(scan) => {
-                if let Some(p) = scan.odom_pose {
-                    let odom = Odometry {
-                        frame_id: "odom".into(),
-                        child_frame_id: "base_link".into(),
-                        position: crate::sensor::Vector3 {
-                            x: p.x,
-                            y: p.y,
-                            z: 0.0,
-                        },
-                        orientation: crate::sensor::Quaternion::from_yaw(p.theta),
-                        ..Default::default()
-                    };
-                    o.write(
-                        SCAN_ODOM_TOPIC,
-                        ros_msgs::ODOMETRY,
-                        t,
-                        &ros_msgs::encode_odometry(t, &odom),
-                    )?;
-                }
-                o.write(
-                    &topic,
-                    ros_msgs::LASER_SCAN,
-                    t,
-                    &ros_msgs::encode_scan(t, scan),
-                )?;
-            }
-            MessageData::Imu(imu) => {
-                o.write(&topic, ros_msgs::IMU, t, &ros_msgs::encode_imu(t, imu))?
-            }
-            MessageData::Odometry(odom) => o.write(
-                &topic,
-                ros_msgs::ODOMETRY,
-                t,
-                &ros_msgs::encode_odometry(t, odom),
-            )?,
-            MessageData::Transforms { transforms, .. } => o.write(
-                &topic,
-                ros_msgs::TF_MESSAGE,
-                t,
-                &ros_msgs::encode_tf(transforms),
-            )?,
-            MessageData::NavSatFix(fix) => o.write(
-                &topic,
-                ros_msgs::NAV_SAT_FIX,
-                t,
-                &ros_msgs::encode_nav_sat_fix(t, fix),
-            )?,
-            MessageData::Other(_) => {
-                debug_assert_eq!(info.kind, StreamKind::Other);
-                o.stats.skipped += 1;
-            }
+        let records = ros2_records(&info.topic, &msg);
+        if records.is_empty() {
+            debug_assert_eq!(info.kind, StreamKind::Other);
+            o.stats.skipped += 1;
+        }
+        for r in records {
+            o.write(&r.topic, r.type_name, msg.time_ns, &r.cdr)?;
         }
     }
     o.writer.finish()?;

@@ -14,6 +14,7 @@
 
 mod carmen;
 mod error;
+pub mod ingest;
 mod mcap_reader;
 pub mod mcap_writer;
 mod ros1_bag;
@@ -46,6 +47,8 @@ pub enum LogFormat {
     Ros1Bag,
     /// CARMEN text log (`FLASER`, `ROBOTLASER1`, `ODOM`, `PARAM`).
     Carmen,
+    /// Messages streamed live in the [`ingest`] framing.
+    Ingest,
 }
 
 impl std::fmt::Display for LogFormat {
@@ -54,6 +57,7 @@ impl std::fmt::Display for LogFormat {
             Self::Mcap => "ROS 2 MCAP",
             Self::Ros1Bag => "ROS 1 bag",
             Self::Carmen => "CARMEN log",
+            Self::Ingest => "live ingest stream",
         })
     }
 }
@@ -227,8 +231,9 @@ fn open_detected<'a, R: BufRead + Send + 'a>(
         Some(LogFormat::Mcap) => Ok(Box::new(mcap_reader::McapReader::new(source, count))),
         Some(LogFormat::Ros1Bag) => Ok(Box::new(ros1_bag::Ros1BagReader::new(source, count))),
         Some(LogFormat::Carmen) => Ok(Box::new(carmen::CarmenReader::new(source, count))),
-        None if head.is_empty() => Err(LogError::Empty),
-        None => Err(LogError::UnknownFormat {
+        // Ingest frames come over a WebSocket, never as a byte stream.
+        None | Some(LogFormat::Ingest) if head.is_empty() => Err(LogError::Empty),
+        None | Some(LogFormat::Ingest) => Err(LogError::UnknownFormat {
             head: head.iter().take(16).copied().collect(),
         }),
     }

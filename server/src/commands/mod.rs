@@ -7,6 +7,7 @@ pub mod fuse;
 pub mod info;
 pub mod run;
 pub mod simulate;
+pub mod stream;
 
 use std::path::Path;
 

@@ -14,7 +14,11 @@ use serde_json::json;
 use tokio::io::AsyncWriteExt;
 
 use super::App;
+use super::jobs::Source;
 use super::store::{State, valid_id};
+
+/// Where a streamed session's frames are stored (see [`super::frame_file`]).
+pub const INGEST_FILE: &str = "ingest.frames";
 
 /// An error answer: a status and a message, as JSON `{"error": ...}`.
 #[derive(Debug)]
@@ -69,6 +73,11 @@ fn authorize(app: &App, headers: &HeaderMap, write: bool) -> ApiResult<()> {
             "this needs 'Authorization: Bearer <token>'",
         ))
     }
+}
+
+/// Checks write access.
+pub(super) fn authorize_write(app: &App, headers: &HeaderMap) -> ApiResult<()> {
+    authorize(app, headers, true)
 }
 
 /// Checks read access (open unless the server is private).
@@ -182,7 +191,7 @@ pub async fn get(
     Ok(Json(session_json(&app, row)))
 }
 
-fn session_config(app: &App, id: &str) -> ApiResult<SlamConfig> {
+pub(super) fn session_config(app: &App, id: &str) -> ApiResult<SlamConfig> {
     let text = app
         .store
         .config(id)?
@@ -229,7 +238,8 @@ pub async fn upload(
         .map_err(|e| anyhow::anyhow!("cannot store the log: {e}"))?;
     let (tx, pipe) = super::jobs::Pipe::new();
     app.store.set_state(&id, State::Queued, None)?;
-    app.jobs.start(&id, config, Box::new(pipe), declared)?;
+    app.jobs
+        .start(&id, config, Source::Bytes(Box::new(pipe)), declared)?;
     let mut stream = body.into_data_stream();
     let mut total: u64 = 0;
     let mut engine_listening = true;
@@ -308,13 +318,24 @@ pub async fn rerun(
             "the session is running or has no log",
         ));
     }
-    let path = app.store.dir(&id).join("log");
-    let file = std::fs::File::open(&path)
-        .map_err(|_| ApiError::new(StatusCode::CONFLICT, "the session has no stored log"))?;
-    let size = file.metadata().map(|m| m.len()).ok();
+    let dir = app.store.dir(&id);
     let config = session_config(&app, &id)?;
+    let (source, size) = if let Ok(file) = std::fs::File::open(dir.join("log")) {
+        let size = file.metadata().map(|m| m.len()).ok();
+        (Source::Bytes(Box::new(file)), size)
+    } else if let Ok(bytes) = std::fs::read(dir.join(INGEST_FILE)) {
+        // What a robot streamed, as far as it got.
+        let size = bytes.len() as u64;
+        let frames = super::frame_file::frames(&bytes).into_iter().map(Ok);
+        (Source::Frames(Box::new(frames)), Some(size))
+    } else {
+        return Err(ApiError::new(
+            StatusCode::CONFLICT,
+            "the session has no stored log",
+        ));
+    };
     app.store.set_state(&id, State::Queued, None)?;
-    app.jobs.start(&id, config, Box::new(file), size)?;
+    app.jobs.start(&id, config, source, size)?;
     Ok((StatusCode::ACCEPTED, Json(json!({ "id": id }))))
 }
 

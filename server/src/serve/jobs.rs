@@ -9,7 +9,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use axum::body::Bytes;
-use mapwright_engine::logs;
+use mapwright_engine::logs::{self, LogReader, ingest::IngestReader};
 use mapwright_engine::slam::{Event, SlamConfig};
 use serde::Serialize;
 use tokio::sync::{broadcast, mpsc};
@@ -98,6 +98,23 @@ impl Read for Pipe {
     }
 }
 
+/// What a session's run reads.
+pub enum Source {
+    /// A log file's bytes, as uploaded or stored (format detected).
+    Bytes(Box<dyn Read + Send>),
+    /// Frames of the live-ingest framing (a robot streaming).
+    Frames(Box<dyn Iterator<Item = std::io::Result<Vec<u8>>> + Send>),
+}
+
+/// Frames arriving over a channel, for [`Source::Frames`].
+pub fn frame_channel() -> (
+    mpsc::Sender<std::io::Result<Vec<u8>>>,
+    impl Iterator<Item = std::io::Result<Vec<u8>>> + Send,
+) {
+    let (tx, mut rx) = mpsc::channel(256);
+    (tx, std::iter::from_fn(move || rx.blocking_recv()))
+}
+
 /// Counts the raw (possibly compressed) bytes the engine consumed, for
 /// progress against the upload size, and fails reads once the session is
 /// cancelled (deleted while running).
@@ -181,7 +198,7 @@ impl Jobs {
         self: &Arc<Self>,
         id: &str,
         config: SlamConfig,
-        reader: Box<dyn Read + Send>,
+        source: Source,
         bytes_total: Option<u64>,
     ) -> anyhow::Result<()> {
         let job = Arc::new(Job {
@@ -206,12 +223,7 @@ impl Jobs {
             .name(format!("session-{id}"))
             .spawn(move || {
                 let id = session;
-                let reader = Metered {
-                    inner: reader,
-                    cancel: job.cancel.clone(),
-                    consumed: job.consumed.clone(),
-                };
-                let outcome = jobs.run(&id, &config, reader, &job);
+                let outcome = jobs.run(&id, &config, source, &job);
                 let stored = match outcome {
                     Ok(summary) => jobs
                         .store
@@ -243,11 +255,30 @@ impl Jobs {
         &self,
         id: &str,
         config: &SlamConfig,
-        reader: impl Read + Send,
+        source: Source,
         job: &Job,
     ) -> anyhow::Result<serde_json::Value> {
         let started = Instant::now();
-        let reader = logs::open(reader)?;
+        let reader: Box<dyn LogReader + '_> = match source {
+            Source::Bytes(inner) => logs::open(Metered {
+                inner,
+                cancel: job.cancel.clone(),
+                consumed: job.consumed.clone(),
+            })?,
+            Source::Frames(frames) => Box::new(IngestReader::new(frames.map({
+                let cancel = job.cancel.clone();
+                let consumed = job.consumed.clone();
+                move |f| {
+                    if cancel.load(Ordering::Relaxed) {
+                        return Err(std::io::Error::other("the session was cancelled"));
+                    }
+                    if let Ok(f) = &f {
+                        consumed.fetch_add(f.len() as u64, Ordering::Relaxed);
+                    }
+                    f
+                }
+            }))),
+        };
         let store = &self.store;
         let sink = |e: &Event| {
             {

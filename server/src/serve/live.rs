@@ -335,8 +335,8 @@ pub fn encode_tile(t: &TileData, previous: Option<&TileData>) -> Vec<u8> {
     }))
 }
 
-/// Writes a snapshot as length-prefixed frames (u32 little-endian length,
-/// then the frame), tiles whole: what a viewer of a finished session gets.
+/// Writes a snapshot as a frame file (see [`super::frame_file`]), tiles
+/// whole: what a viewer of a finished session gets.
 pub fn snapshot_bytes(items: &[Item]) -> Vec<u8> {
     let mut out = Vec::new();
     for item in items {
@@ -344,23 +344,7 @@ pub fn snapshot_bytes(items: &[Item]) -> Vec<u8> {
             Item::Frame(f) => f.as_ref().clone(),
             Item::Tile(t) => encode_tile(t, None),
         };
-        out.extend_from_slice(&(frame.len() as u32).to_le_bytes());
-        out.extend_from_slice(&frame);
-    }
-    out
-}
-
-/// Reads what [`snapshot_bytes`] wrote; stops at the first damaged record.
-pub fn snapshot_frames(bytes: &[u8]) -> Vec<Vec<u8>> {
-    let mut out = Vec::new();
-    let mut rest = bytes;
-    while rest.len() >= 4 {
-        let n = u32::from_le_bytes([rest[0], rest[1], rest[2], rest[3]]) as usize;
-        let Some(frame) = rest.get(4..4 + n) else {
-            break;
-        };
-        out.push(frame.to_vec());
-        rest = &rest[4 + n..];
+        super::frame_file::append(&mut out, &frame);
     }
     out
 }

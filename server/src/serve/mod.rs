@@ -3,6 +3,8 @@
 //! thread fed as its log arrives ([`jobs`]); [`api`] is the REST surface.
 
 pub mod api;
+pub mod frame_file;
+pub mod ingest;
 pub mod jobs;
 pub mod live;
 pub mod store;
@@ -65,8 +67,17 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/api/sessions/{id}/log", put(api::upload))
         .route("/api/sessions/{id}/rerun", post(api::rerun))
         .route("/api/sessions/{id}/live", get(viewer::live))
+        .route("/api/sessions/{id}/ingest", get(ingest::ingest))
+        .route("/api/openapi.json", get(openapi))
         .route("/api/sessions/{id}/{file}", get(api::download))
         .with_state(app)
+}
+
+async fn openapi() -> impl axum::response::IntoResponse {
+    (
+        [(axum::http::header::CONTENT_TYPE, "application/json")],
+        include_str!("openapi.json"),
+    )
 }
 
 async fn index() -> &'static str {
@@ -129,6 +140,7 @@ fn seed_sample(app: &App, sample: &std::path::Path) -> anyhow::Result<()> {
     let file = std::fs::File::open(dir.join("log"))?;
     let size = file.metadata().map(|m| m.len()).ok();
     app.store.set_log_bytes(&id, size.unwrap_or(0))?;
-    app.jobs.start(&id, config, Box::new(file), size)?;
+    app.jobs
+        .start(&id, config, jobs::Source::Bytes(Box::new(file)), size)?;
     Ok(())
 }

@@ -22,7 +22,8 @@ use tokio::sync::broadcast::error::RecvError;
 
 use super::App;
 use super::api::{ApiError, authorize_read, checked_id};
-use super::live::{Item, TileData, encode_tile, snapshot_frames};
+use super::frame_file;
+use super::live::{Item, TileData, encode_tile};
 
 /// Largest message a viewer may send (it only sends pings and close).
 const MAX_VIEWER_MESSAGE: usize = 64 * 1024;
@@ -97,7 +98,7 @@ async fn serve_viewer(app: Arc<App>, id: String, mut socket: WebSocket) -> anyho
             // wait for the viewer to leave or a rerun to start.
             let path = app.store.dir(&id).join("snapshot.bin");
             if let Ok(bytes) = tokio::fs::read(&path).await {
-                for frame in snapshot_frames(&bytes) {
+                for frame in frame_file::frames(&bytes) {
                     socket.send(Message::Binary(frame.into())).await?;
                 }
             }
