@@ -150,6 +150,16 @@ def test_upload_streams_into_the_engine_and_results_match_the_cli(server, mapwri
     assert status == 200 and b"resolution: 0.05" in yaml
     status, png = server.request("GET", f"/api/sessions/{sid}/map.png")
     assert status == 200 and png.startswith(b"\x89PNG")
+    status, subs = server.json("GET", f"/api/sessions/{sid}/submaps")
+    assert status == 200 and [m["id"] for m in subs["submaps"]] == list(range(8))
+    assert all(m["finished"] for m in subs["submaps"])
+    status, png = server.request("GET", subs["submaps"][3]["png"])
+    assert status == 200 and png.startswith(b"\x89PNG")
+    # PNG IHDR: width and height as the listing says.
+    assert int.from_bytes(png[16:20], "big") == subs["submaps"][3]["width"]
+    assert int.from_bytes(png[20:24], "big") == subs["submaps"][3]["height"]
+    assert server.request("GET", f"/api/sessions/{sid}/submaps/99.png")[0] == 404
+    assert server.request("GET", f"/api/sessions/{sid}/submaps/x.png")[0] == 404
 
 
 def test_writes_need_the_token_and_ids_cannot_escape(server):
@@ -282,3 +292,45 @@ def test_a_streamed_robot_log_maps_like_an_upload(server, mapwright, tmp_path, d
     assert status in (400, 409), status
     status, api = server.json("GET", "/api/openapi.json")
     assert status == 200 and "/api/sessions/{id}/ingest" in api["paths"]
+
+
+def test_sessions_beyond_the_worker_pool_wait_queued(tmp_path):
+    s = Server(tmp_path / "data", "--workers", "1")
+    try:
+        data = SAMPLE.read_bytes()
+        a, b = s.create("a"), s.create("b")
+        # A starts and stalls halfway through its upload, holding the one worker.
+        c = s.conn()
+        c.putrequest("PUT", f"/api/sessions/{a}/log")
+        c.putheader("Authorization", AUTH["Authorization"])
+        c.putheader("Transfer-Encoding", "chunked")
+        c.endheaders()
+        half = data[: len(data) // 2]
+        c.send(b"%x\r\n%s\r\n" % (len(half), half))
+        deadline = time.time() + 60
+        while s.json("GET", f"/api/sessions/{a}")[1]["state"] != "running":
+            assert time.time() < deadline
+            time.sleep(0.2)
+        status, _ = s.request("PUT", f"/api/sessions/{b}/log", data, AUTH)
+        assert status == 202
+        time.sleep(1.0)
+        assert s.json("GET", f"/api/sessions/{b}")[1]["state"] == "queued"
+        rest = data[len(data) // 2:]
+        c.send(b"%x\r\n%s\r\n0\r\n\r\n" % (len(rest), rest))
+        assert c.getresponse().status == 202
+        assert s.wait(a)["state"] == "finished"
+        assert s.wait(b)["state"] == "finished"
+    finally:
+        s.stop()
+
+
+def test_a_private_server_needs_the_token_for_reads(tmp_path):
+    s = Server(tmp_path / "data", "--private")
+    try:
+        sid = s.create()
+        for path in ["/api/sessions", f"/api/sessions/{sid}", f"/api/sessions/{sid}/map.png"]:
+            assert s.request("GET", path)[0] == 401, path
+        status, body = s.json("GET", "/api/sessions", headers=AUTH)
+        assert status == 200 and body["sessions"][0]["id"] == sid
+    finally:
+        s.stop()

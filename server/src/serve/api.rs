@@ -421,3 +421,94 @@ pub async fn download(
     )
         .into_response())
 }
+
+/// A session's submap tiles: from the running engine, or from the stored
+/// snapshot of its last run.
+async fn tiles(app: &App, id: &str) -> ApiResult<Vec<(mapwright_protocol::Tile, Vec<u8>)>> {
+    use mapwright_protocol::{Frame, decode, tile_cells};
+    let bytes: Vec<Vec<u8>> = match app.jobs.snapshot_tiles(id) {
+        Some(frames) => frames,
+        None => match tokio::fs::read(app.store.dir(id).join("snapshot.bin")).await {
+            Ok(b) => super::frame_file::frames(&b),
+            Err(_) => {
+                return Err(ApiError::new(
+                    StatusCode::NOT_FOUND,
+                    "the session has no submaps yet",
+                ));
+            }
+        },
+    };
+    let mut out = Vec::new();
+    for b in bytes {
+        if let Ok(Frame::Submap(t)) = decode(&b) {
+            let cells = tile_cells(&t, None).map_err(|e| anyhow::anyhow!("stored tile: {e}"))?;
+            out.push((t, cells));
+        }
+    }
+    Ok(out)
+}
+
+/// `GET /api/sessions/{id}/submaps`: id, poses, geometry of every submap.
+pub async fn submaps(
+    AxumState(app): AxumState<Arc<App>>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+) -> ApiResult<Json<serde_json::Value>> {
+    authorize(&app, &headers, false)?;
+    let id = checked_id(&id)?;
+    let list: Vec<_> = tiles(&app, id)
+        .await?
+        .into_iter()
+        .map(|(t, _)| {
+            json!({
+                "id": t.id, "pose": t.pose, "local_pose": t.local_pose,
+                "resolution": t.resolution, "origin": t.origin,
+                "width": t.width, "height": t.height, "finished": t.finished,
+                "png": format!("/api/sessions/{id}/submaps/{}.png", t.id),
+            })
+        })
+        .collect();
+    Ok(Json(json!({ "submaps": list })))
+}
+
+/// `GET /api/sessions/{id}/submaps/{n}.png`: one submap as a grey image
+/// (white free, black occupied, mid-grey unknown; north up).
+pub async fn submap_png(
+    AxumState(app): AxumState<Arc<App>>,
+    Path((id, file)): Path<(String, String)>,
+    headers: HeaderMap,
+) -> ApiResult<Response> {
+    authorize(&app, &headers, false)?;
+    let id = checked_id(&id)?;
+    let n: u32 = file
+        .strip_suffix(".png")
+        .and_then(|n| n.parse().ok())
+        .ok_or_else(|| ApiError::new(StatusCode::NOT_FOUND, "no such submap"))?;
+    let (tile, cells) = tiles(&app, id)
+        .await?
+        .into_iter()
+        .find(|(t, _)| t.id == n)
+        .ok_or_else(|| ApiError::new(StatusCode::NOT_FOUND, "no such submap"))?;
+    let (w, h) = (tile.width as usize, tile.height as usize);
+    let mut grey = Vec::with_capacity(w * h);
+    // Rows are stored bottom first; images go top first.
+    for row in cells.chunks(w.max(1)).rev() {
+        grey.extend(row.iter().map(|&c| match c {
+            0 => 128u8,
+            v => 255 - (u16::from(v - 1) * 255 / 254) as u8,
+        }));
+    }
+    let mut png_bytes = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut png_bytes, tile.width, tile.height);
+        enc.set_color(png::ColorType::Grayscale);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut writer = enc
+            .write_header()
+            .map_err(|e| anyhow::anyhow!("png: {e}"))?;
+        writer
+            .write_image_data(&grey)
+            .map_err(|e| anyhow::anyhow!("png: {e}"))?;
+    }
+    Ok(([(header::CONTENT_TYPE, "image/png")], png_bytes).into_response())
+}

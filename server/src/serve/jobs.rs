@@ -5,7 +5,7 @@
 use std::collections::HashMap;
 use std::io::Read;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Condvar, Mutex};
 use std::time::Instant;
 
 use axum::body::Bytes;
@@ -59,6 +59,19 @@ struct Job {
 pub struct Jobs {
     store: Arc<Store>,
     running: Mutex<HashMap<String, Arc<Job>>>,
+    /// Free engine slots of the worker pool.
+    slots: Mutex<usize>,
+    slot_freed: Condvar,
+}
+
+/// A held worker slot, given back on drop.
+struct Slot<'a>(&'a Jobs);
+
+impl Drop for Slot<'_> {
+    fn drop(&mut self) {
+        *self.0.slots.lock().unwrap_or_else(|p| p.into_inner()) += 1;
+        self.0.slot_freed.notify_one();
+    }
 }
 
 /// The read end of an upload: chunks arrive from the HTTP handler through a
@@ -136,11 +149,33 @@ impl<R: Read> Read for Metered<R> {
 }
 
 impl Jobs {
-    /// No sessions running.
-    pub fn new(store: Arc<Store>) -> Self {
+    /// No sessions running; at most `workers` run the engine at once, the
+    /// rest wait as `queued`.
+    pub fn new(store: Arc<Store>, workers: usize) -> Self {
         Self {
             store,
             running: Mutex::new(HashMap::new()),
+            slots: Mutex::new(workers.max(1)),
+            slot_freed: Condvar::new(),
+        }
+    }
+
+    /// Waits for a worker slot; `None` if the session is cancelled first.
+    fn acquire(&self, cancel: &AtomicBool) -> Option<Slot<'_>> {
+        let mut free = self.slots.lock().unwrap_or_else(|p| p.into_inner());
+        loop {
+            if cancel.load(Ordering::Relaxed) {
+                return None;
+            }
+            if *free > 0 {
+                *free -= 1;
+                return Some(Slot(self));
+            }
+            free = self
+                .slot_freed
+                .wait_timeout(free, std::time::Duration::from_millis(200))
+                .unwrap_or_else(|p| p.into_inner())
+                .0;
         }
     }
 
@@ -180,6 +215,21 @@ impl Jobs {
         Some((rx, live.snapshot()))
     }
 
+    /// A running session's submap tiles, encoded whole.
+    pub fn snapshot_tiles(&self, id: &str) -> Option<Vec<Vec<u8>>> {
+        let job = self.running().get(id).cloned()?;
+        let live = job.live.lock().unwrap_or_else(|p| p.into_inner());
+        Some(
+            live.snapshot()
+                .iter()
+                .filter_map(|item| match item {
+                    Item::Tile(t) => Some(super::live::encode_tile(t, None)),
+                    Item::Frame(_) => None,
+                })
+                .collect(),
+        )
+    }
+
     /// Whether a session is running.
     pub fn is_running(&self, id: &str) -> bool {
         self.running().contains_key(id)
@@ -216,14 +266,22 @@ impl Jobs {
             anyhow::ensure!(!running.contains_key(id), "the session is already running");
             running.insert(id.to_string(), job.clone());
         }
-        self.store.set_state(id, State::Running, None)?;
+        self.store.set_state(id, State::Queued, None)?;
         let jobs = self.clone();
         let session = id.to_string();
         let spawned = std::thread::Builder::new()
             .name(format!("session-{id}"))
             .spawn(move || {
                 let id = session;
-                let outcome = jobs.run(&id, &config, source, &job);
+                let slot = jobs.acquire(&job.cancel);
+                let outcome = match &slot {
+                    Some(_) => jobs
+                        .store
+                        .set_state(&id, State::Running, None)
+                        .and_then(|()| jobs.run(&id, &config, source, &job)),
+                    None => Err(anyhow::anyhow!("cancelled while queued")),
+                };
+                drop(slot);
                 let stored = match outcome {
                     Ok(summary) => jobs
                         .store

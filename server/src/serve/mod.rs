@@ -37,6 +37,10 @@ pub struct Args {
     /// Largest log upload accepted, bytes.
     #[arg(long, default_value_t = 2 << 30)]
     pub max_upload_bytes: u64,
+    /// Sessions whose engines run at once (default: the number of cores);
+    /// more wait as `queued`.
+    #[arg(long)]
+    pub workers: Option<usize>,
     /// A log to create a finished-on-arrival session from when the data
     /// directory has no sessions (the bundled sample, for a first look).
     #[arg(long)]
@@ -68,6 +72,8 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/api/sessions/{id}/rerun", post(api::rerun))
         .route("/api/sessions/{id}/live", get(viewer::live))
         .route("/api/sessions/{id}/ingest", get(ingest::ingest))
+        .route("/api/sessions/{id}/submaps", get(api::submaps))
+        .route("/api/sessions/{id}/submaps/{file}", get(api::submap_png))
         .route("/api/openapi.json", get(openapi))
         .route("/api/sessions/{id}/{file}", get(api::download))
         .with_state(app)
@@ -93,7 +99,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "{interrupted} session(s) were running when the server last stopped: marked interrupted (POST .../rerun to finish them)"
         );
     }
-    let jobs = Arc::new(jobs::Jobs::new(store.clone()));
+    let workers = args
+        .workers
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let jobs = Arc::new(jobs::Jobs::new(store.clone(), workers));
     let app = Arc::new(App {
         store,
         jobs,
