@@ -342,9 +342,14 @@ impl Jobs {
             {
                 // Sent under the lock: see `subscribe`.
                 let mut live = job.live.lock().unwrap_or_else(|p| p.into_inner());
-                for item in live.apply_live(e) {
-                    // No viewer is not an error.
-                    let _ = job.viewers.send(item);
+                if job.viewers.receiver_count() == 0 {
+                    // Nobody watching: keep the state, skip encoding items.
+                    live.apply(e);
+                } else {
+                    for item in live.apply_live(e) {
+                        // A viewer leaving meanwhile is not an error.
+                        let _ = job.viewers.send(item);
+                    }
                 }
             }
             let mut p = job.progress.lock().unwrap_or_else(|p| p.into_inner());
