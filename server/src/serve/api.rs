@@ -93,6 +93,30 @@ pub(super) fn checked_id(id: &str) -> ApiResult<&str> {
     }
 }
 
+/// The stored session, or 404.
+pub(super) fn session_row(app: &App, id: &str) -> ApiResult<super::store::SessionRow> {
+    app.store
+        .get(id)?
+        .ok_or_else(|| ApiError::new(StatusCode::NOT_FOUND, "no such session"))
+}
+
+/// A log (upload or stream) goes only into a new session: 409 otherwise.
+pub(super) fn ensure_awaits_log(app: &App, row: &super::store::SessionRow) -> ApiResult<()> {
+    if row.state != State::Created || app.jobs.is_running(&row.id) {
+        return Err(ApiError::new(
+            StatusCode::CONFLICT,
+            format!(
+                "the session is {}; a log goes into a new session (or rerun this one)",
+                serde_json::to_value(row.state)
+                    .ok()
+                    .and_then(|v| v.as_str().map(str::to_string))
+                    .unwrap_or_default()
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// What `POST /api/sessions` takes.
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -184,10 +208,7 @@ pub async fn get(
     headers: HeaderMap,
 ) -> ApiResult<Json<serde_json::Value>> {
     authorize(&app, &headers, false)?;
-    let row = app
-        .store
-        .get(checked_id(&id)?)?
-        .ok_or_else(|| ApiError::new(StatusCode::NOT_FOUND, "no such session"))?;
+    let row = session_row(&app, checked_id(&id)?)?;
     Ok(Json(session_json(&app, row)))
 }
 
@@ -209,20 +230,8 @@ pub async fn upload(
 ) -> ApiResult<(StatusCode, Json<serde_json::Value>)> {
     authorize(&app, &headers, true)?;
     let id = checked_id(&id)?.to_string();
-    let row = app
-        .store
-        .get(&id)?
-        .ok_or_else(|| ApiError::new(StatusCode::NOT_FOUND, "no such session"))?;
-    if row.state != State::Created || app.jobs.is_running(&id) {
-        return Err(ApiError::new(
-            StatusCode::CONFLICT,
-            format!(
-                "the session is {:?}; a log goes into a new session (or rerun this one)",
-                row.state
-            )
-            .to_lowercase(),
-        ));
-    }
+    let row = session_row(&app, &id)?;
+    ensure_awaits_log(&app, &row)?;
     let declared: Option<u64> = headers
         .get(header::CONTENT_LENGTH)
         .and_then(|v| v.to_str().ok())
@@ -308,10 +317,7 @@ pub async fn rerun(
 ) -> ApiResult<(StatusCode, Json<serde_json::Value>)> {
     authorize(&app, &headers, true)?;
     let id = checked_id(&id)?.to_string();
-    let row = app
-        .store
-        .get(&id)?
-        .ok_or_else(|| ApiError::new(StatusCode::NOT_FOUND, "no such session"))?;
+    let row = session_row(&app, &id)?;
     if app.jobs.is_running(&id) || row.state == State::Created {
         return Err(ApiError::new(
             StatusCode::CONFLICT,

@@ -8,13 +8,16 @@ use std::sync::Arc;
 
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{Path, State as AxumState};
-use axum::http::{HeaderMap, StatusCode};
+use axum::http::HeaderMap;
 use axum::response::Response;
 use mapwright_engine::logs::ingest::MAX_FRAME_BYTES;
 use tokio::io::AsyncWriteExt;
 
 use super::App;
-use super::api::{ApiError, INGEST_FILE, authorize_write, checked_id, session_config};
+use super::api::{
+    ApiError, INGEST_FILE, authorize_write, checked_id, ensure_awaits_log, session_config,
+    session_row,
+};
 use super::jobs::{Source, frame_channel};
 use super::store::State;
 
@@ -27,16 +30,8 @@ pub async fn ingest(
 ) -> Result<Response, ApiError> {
     authorize_write(&app, &headers)?;
     let id = checked_id(&id)?.to_string();
-    let row = app
-        .store
-        .get(&id)?
-        .ok_or_else(|| ApiError::new(StatusCode::NOT_FOUND, "no such session"))?;
-    if row.state != State::Created || app.jobs.is_running(&id) {
-        return Err(ApiError::new(
-            StatusCode::CONFLICT,
-            "the session already has a log; stream into a new session",
-        ));
-    }
+    let row = session_row(&app, &id)?;
+    ensure_awaits_log(&app, &row)?;
     let config = session_config(&app, &id)?;
     let (tx, frames) = frame_channel();
     app.store.set_state(&id, State::Queued, None)?;
