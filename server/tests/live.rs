@@ -224,3 +224,105 @@ async fn bad_ingest_frames_fail_the_session_with_a_clear_error() {
     // The server is still up for everyone else.
     assert_eq!(http(&server.addr, "GET", "/api/sessions", b"").0, 200);
 }
+
+/// Reads one viewer's frames until its session's final snapshot; returns
+/// (frames, number of snapshots received).
+async fn watch(url: String) -> (Vec<Frame>, usize) {
+    let (mut ws, _) = tokio_tungstenite::connect_async(url).await.unwrap();
+    let mut frames = Vec::new();
+    let (mut finished, mut snapshots) = (false, 0);
+    while let Some(msg) = tokio::time::timeout(std::time::Duration::from_secs(300), ws.next())
+        .await
+        .expect("frames keep coming")
+    {
+        let Message::Binary(bytes) = msg.unwrap() else {
+            continue;
+        };
+        let frame = decode(&bytes).expect("every frame decodes");
+        match &frame {
+            Frame::Session(s) => finished = s.state == "finished",
+            Frame::SnapshotEnd => {
+                snapshots += 1;
+                if finished {
+                    break;
+                }
+            }
+            _ => {}
+        }
+        frames.push(frame);
+    }
+    (frames, snapshots)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn four_sessions_and_twenty_viewers() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = start(dir.path());
+    let sample = std::fs::read(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../assets/sample/aces-first-300s.clf.gz"
+    ))
+    .unwrap();
+    let mut viewers = Vec::new();
+    let mut uploads = Vec::new();
+    for k in 0..4 {
+        let (_, body) = http(
+            &server.addr,
+            "POST",
+            "/api/sessions",
+            format!(r#"{{"name": "s{k}"}}"#).as_bytes(),
+        );
+        let id = serde_json::from_slice::<serde_json::Value>(&body).unwrap()["id"]
+            .as_str()
+            .unwrap()
+            .to_string();
+        for _ in 0..5 {
+            viewers.push(tokio::spawn(watch(format!(
+                "ws://{}/api/sessions/{id}/live",
+                server.addr
+            ))));
+        }
+        let (addr, log, path) = (
+            server.addr.clone(),
+            sample.clone(),
+            format!("/api/sessions/{id}/log"),
+        );
+        uploads.push(std::thread::spawn(move || {
+            http(&addr, "PUT", &path, &log).0
+        }));
+    }
+    for u in uploads {
+        assert_eq!(u.join().unwrap(), 202);
+    }
+    let mut resnapshots = 0;
+    for v in viewers {
+        let (frames, snapshots) = v.await.unwrap();
+        // At least the running and the final snapshot (and the `created`
+        // one if it connected before its upload began); more only if it
+        // fell behind.
+        assert!(snapshots >= 2, "{snapshots}");
+        resnapshots += snapshots;
+        // Poses arrive in time order within each run of the feed.
+        let mut last = i64::MIN;
+        for f in &frames {
+            match f {
+                Frame::Pose { time_ns, .. } => {
+                    assert!(*time_ns > last, "poses out of order");
+                    last = *time_ns;
+                }
+                Frame::SnapshotEnd => last = i64::MIN,
+                _ => {}
+            }
+        }
+        let last_graph = frames.iter().rev().find_map(|f| match f {
+            Frame::Graph { nodes, submaps, .. } => Some((nodes.len(), submaps.len())),
+            _ => None,
+        });
+        assert_eq!(
+            last_graph,
+            Some((694, 8)),
+            "every viewer ends with the final graph"
+        );
+    }
+    println!("20 viewers received {resnapshots} snapshots in all");
+}
