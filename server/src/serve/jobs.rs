@@ -223,7 +223,7 @@ impl Jobs {
             live.snapshot()
                 .iter()
                 .filter_map(|item| match item {
-                    Item::Tile(t) => Some(super::live::encode_tile(t, None)),
+                    Item::Tile(t) => Some(super::live::encode_tile(t, None).as_ref().clone()),
                     Item::Frame(_) => None,
                 })
                 .collect(),

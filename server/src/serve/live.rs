@@ -35,7 +35,7 @@ pub struct LiveMap {
 }
 
 /// A submap grid as one byte per cell (see the protocol's cell encoding).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug)]
 pub struct TileData {
     /// Submap id.
     pub id: u32,
@@ -55,7 +55,14 @@ pub struct TileData {
     pub finished: bool,
     /// The cells.
     pub cells: Arc<Vec<u8>>,
+    /// Frames already encoded for viewers, by the tile they had before
+    /// (`None`: whole). Viewers that saw the same tiles share one encoding,
+    /// so a hundred viewers cost one deflate, not a hundred.
+    encoded: std::sync::Mutex<Vec<EncodedTile>>,
 }
+
+/// A tile's frame for viewers whose previous tile was the key (`None`: whole).
+type EncodedTile = (Option<std::sync::Weak<TileData>>, Arc<Vec<u8>>);
 
 /// One thing to send to live viewers.
 #[derive(Debug, Clone)]
@@ -192,6 +199,7 @@ impl LiveMap {
             height: l.height.max(0) as u32,
             finished: *finished,
             cells: Arc::new(tile_cells(grid)),
+            encoded: std::sync::Mutex::new(Vec::new()),
         }))
     }
 
@@ -311,18 +319,29 @@ impl LiveMap {
     }
 }
 
-/// Encodes a tile for a viewer that already has `previous` (the cells it was
+/// Encodes a tile for a viewer that already has `previous` (the tile it was
 /// last sent for this submap): a delta when the geometry is unchanged.
-pub fn encode_tile(t: &TileData, previous: Option<&TileData>) -> Vec<u8> {
+pub fn encode_tile(t: &TileData, previous: Option<&Arc<TileData>>) -> Arc<Vec<u8>> {
     use mapwright_protocol::{Tile, TileCells, deflate, delta};
-    let same = previous.filter(|p| {
+    let base = previous.filter(|p| {
         (p.width, p.height, p.origin, p.resolution) == (t.width, t.height, t.origin, t.resolution)
     });
-    let cells = match same {
+    let mut cache = t.encoded.lock().unwrap_or_else(|p| p.into_inner());
+    // A live Weak cannot point at a reused address, so pointer equality is
+    // identity here.
+    let hit = cache.iter().find(|(key, _)| match (key, base) {
+        (None, None) => true,
+        (Some(w), Some(b)) => w.upgrade().is_some_and(|w| Arc::ptr_eq(&w, b)),
+        _ => false,
+    });
+    if let Some((_, bytes)) = hit {
+        return bytes.clone();
+    }
+    let cells = match base {
         Some(p) => TileCells::Delta(delta(&p.cells, &t.cells)),
         None => TileCells::Full(deflate(&t.cells)),
     };
-    encode(&Frame::Submap(Tile {
+    let bytes = Arc::new(encode(&Frame::Submap(Tile {
         id: t.id,
         pose: t.pose,
         local_pose: t.local_pose,
@@ -332,7 +351,13 @@ pub fn encode_tile(t: &TileData, previous: Option<&TileData>) -> Vec<u8> {
         height: t.height,
         finished: t.finished,
         cells,
-    }))
+    })));
+    // Keep a few: the common base, the whole tile, stragglers.
+    if cache.len() >= 4 {
+        cache.remove(0);
+    }
+    cache.push((base.map(Arc::downgrade), bytes.clone()));
+    bytes
 }
 
 /// Writes a snapshot as a frame file (see [`super::frame_file`]), tiles
@@ -342,7 +367,7 @@ pub fn snapshot_bytes(items: &[Item]) -> Vec<u8> {
     for item in items {
         let frame = match item {
             Item::Frame(f) => f.as_ref().clone(),
-            Item::Tile(t) => encode_tile(t, None),
+            Item::Tile(t) => encode_tile(t, None).as_ref().clone(),
         };
         super::frame_file::append(&mut out, &frame);
     }

@@ -76,14 +76,16 @@ async fn send_item(
     sent: &mut SentTiles,
 ) -> anyhow::Result<()> {
     let bytes = match item {
-        Item::Frame(f) => f.as_ref().clone(),
+        Item::Frame(f) => f.clone(),
         Item::Tile(t) => {
-            let bytes = encode_tile(t, sent.get(&t.id).map(|p| p.as_ref()));
+            let bytes = encode_tile(t, sent.get(&t.id));
             sent.insert(t.id, t.clone());
             bytes
         }
     };
-    socket.send(Message::Binary(bytes.into())).await?;
+    socket
+        .send(Message::Binary(bytes.as_ref().clone().into()))
+        .await?;
     Ok(())
 }
 
