@@ -63,21 +63,21 @@ fn http(addr: &str, method: &str, path: &str, body: &[u8]) -> (u16, Vec<u8>) {
     (status, out[split + 4..].to_vec())
 }
 
+/// Creates a session from a JSON body; returns its id.
+fn create(addr: &str, body: &[u8]) -> String {
+    let (status, body) = http(addr, "POST", "/api/sessions", body);
+    assert_eq!(status, 201);
+    serde_json::from_slice::<serde_json::Value>(&body).unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_string()
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_viewer_watches_a_run_and_gets_the_final_state() {
     let dir = tempfile::tempdir().unwrap();
     let server = start(dir.path());
-    let (status, body) = http(
-        &server.addr,
-        "POST",
-        "/api/sessions",
-        br#"{"name": "live"}"#,
-    );
-    assert_eq!(status, 201);
-    let id = serde_json::from_slice::<serde_json::Value>(&body).unwrap()["id"]
-        .as_str()
-        .unwrap()
-        .to_string();
+    let id = create(&server.addr, br#"{"name": "live"}"#);
 
     // Connect before the log arrives.
     let url = format!("ws://{}/api/sessions/{id}/live", server.addr);
@@ -193,16 +193,7 @@ async fn bad_ingest_frames_fail_the_session_with_a_clear_error() {
     use futures_util::SinkExt;
     let dir = tempfile::tempdir().unwrap();
     let server = start(dir.path());
-    let (_, body) = http(
-        &server.addr,
-        "POST",
-        "/api/sessions",
-        br#"{"name": "bad robot"}"#,
-    );
-    let id = serde_json::from_slice::<serde_json::Value>(&body).unwrap()["id"]
-        .as_str()
-        .unwrap()
-        .to_string();
+    let id = create(&server.addr, br#"{"name": "bad robot"}"#);
     let url = format!("ws://{}/api/sessions/{id}/ingest", server.addr);
     let (mut ws, _) = tokio_tungstenite::connect_async(url).await.unwrap();
     ws.send(Message::Binary(vec![9u8, 0, 0, 0].into()))
@@ -266,16 +257,7 @@ async fn four_sessions_and_twenty_viewers() {
     let mut viewers = Vec::new();
     let mut uploads = Vec::new();
     for k in 0..4 {
-        let (_, body) = http(
-            &server.addr,
-            "POST",
-            "/api/sessions",
-            format!(r#"{{"name": "s{k}"}}"#).as_bytes(),
-        );
-        let id = serde_json::from_slice::<serde_json::Value>(&body).unwrap()["id"]
-            .as_str()
-            .unwrap()
-            .to_string();
+        let id = create(&server.addr, format!(r#"{{"name": "s{k}"}}"#).as_bytes());
         for _ in 0..5 {
             viewers.push(tokio::spawn(watch(format!(
                 "ws://{}/api/sessions/{id}/live",

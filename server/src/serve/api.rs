@@ -504,17 +504,6 @@ pub async fn submap_png(
             v => 255 - (u16::from(v - 1) * 255 / 254) as u8,
         }));
     }
-    let mut png_bytes = Vec::new();
-    {
-        let mut enc = png::Encoder::new(&mut png_bytes, tile.width, tile.height);
-        enc.set_color(png::ColorType::Grayscale);
-        enc.set_depth(png::BitDepth::Eight);
-        let mut writer = enc
-            .write_header()
-            .map_err(|e| anyhow::anyhow!("png: {e}"))?;
-        writer
-            .write_image_data(&grey)
-            .map_err(|e| anyhow::anyhow!("png: {e}"))?;
-    }
+    let png_bytes = mapwright_engine::grid::export::encode_gray_png(tile.width, tile.height, &grey);
     Ok(([(header::CONTENT_TYPE, "image/png")], png_bytes).into_response())
 }
