@@ -8,7 +8,7 @@
 //!
 //! | bytes | content |
 //! |---|---|
-//! | 0 | [`VERSION`] (1) |
+//! | 0 | [`VERSION`] (2) |
 //! | 1.. | a [`Frame`] in [postcard](https://docs.rs/postcard) encoding (serde; enum variants as a varint index in declaration order, integers as varints, floats little-endian, sequences length-prefixed) |
 //!
 //! A viewer gets a snapshot on connect — [`Frame::Session`], every submap as
@@ -35,7 +35,7 @@ use std::io::{Read, Write};
 use serde::{Deserialize, Serialize};
 
 /// The encoding version, the first byte of every frame.
-pub const VERSION: u8 = 1;
+pub const VERSION: u8 = 2;
 
 /// Largest decompressed tile, bytes (a 4096 × 4096 submap).
 pub const MAX_TILE_CELLS: usize = 4096 * 4096;
@@ -117,6 +117,10 @@ pub enum Frame {
         score: f32,
         /// Points used for matching.
         points: u32,
+        /// Returns after the range filter.
+        points_in: u32,
+        /// After the fine voxel filter.
+        points_voxel: u32,
     },
     /// A submap changed.
     Submap(Tile),
@@ -298,6 +302,8 @@ mod tests {
                 node: Some(4),
                 score: 0.5,
                 points: 200,
+                points_in: 361,
+                points_voxel: 300,
             },
             Frame::Submap(tile(TileCells::Full(deflate(&cells)))),
             Frame::Graph {

@@ -25,6 +25,8 @@ enum Command {
     Run(commands::run::Args),
     /// Evaluate a trajectory against relations or a reference trajectory.
     Eval(commands::eval::Args),
+    /// Baseline, improved and the two ablations on one log, one table.
+    Compare(commands::compare::Args),
     /// Run aces, intel and mit-csail and print one table beside Cartographer's figures.
     Bench(commands::bench::Args),
     /// Fuse IMU and wheel odometry only (no laser) with plain fusion, UKF or AUKF.
@@ -51,6 +53,7 @@ fn main() -> ExitCode {
         Command::Convert(args) => commands::convert::run(args),
         Command::Run(args) => commands::run::run(args),
         Command::Eval(args) => commands::eval::run(args),
+        Command::Compare(args) => commands::compare::run(args),
         Command::Bench(args) => commands::bench::run(args),
         Command::Fuse(args) => commands::fuse::run(args),
         Command::Serve(args) => serve::run(args),

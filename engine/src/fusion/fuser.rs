@@ -233,7 +233,13 @@ impl Fuser {
         }
         let dt = dt_ns as f64 * 1e-9;
         let (dx, _, dtheta) = xyt(&(p0.inverse() * current));
-        self.advance(time_ns);
+        // A twist is the velocity now: predict to now, then update. A
+        // differenced pose is the mean velocity over [t0, now]: update the
+        // velocity first, so the prediction to now rides on it instead of
+        // on the previous interval's (which lags a turn by one interval).
+        if twist.is_some() || matches!(self.estimator, Estimator::DeadReckoning { .. }) {
+            self.advance(time_ns);
+        }
         let gyro = self.gyro_at(time_ns);
         match &mut self.estimator {
             Estimator::DeadReckoning { x, y, theta } => {
@@ -253,7 +259,10 @@ impl Fuser {
             Estimator::Filter(f) => {
                 let (v, w) = twist.unwrap_or((dx / dt, dtheta / dt));
                 let d = f.update_odometry(v, w);
-                if !self.absolute {
+                self.advance(time_ns);
+                if !self.absolute
+                    && let Estimator::Filter(f) = &mut self.estimator
+                {
                     let (x, y, theta) = f.rebase();
                     self.anchor *= rigid(x, y, theta);
                 }

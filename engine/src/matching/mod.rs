@@ -5,6 +5,8 @@
 //!   bicubically interpolated grid, eq. (2) of the paper (Cartographer's
 //!   Ceres scan matcher);
 //! - [`correlative`] — the real-time correlative search over a small window;
+//! - [`weighted_voxel`] — the improved mode's point filter and per-point
+//!   weights (paper §III.B);
 //! - [`branch_and_bound`] — the fast correlative matcher over precomputed
 //!   max-pooled grids, for loop closure, eq. (3).
 //!
@@ -15,6 +17,7 @@ pub mod branch_and_bound;
 pub mod correlative;
 pub mod interpolation;
 pub mod least_squares;
+pub mod weighted_voxel;
 
 use nalgebra::Point2;
 

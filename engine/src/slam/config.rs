@@ -8,15 +8,30 @@ use crate::grid::submaps::SubmapsConfig;
 use crate::logs::select::SelectOptions;
 use crate::matching::correlative::CorrelativeConfig;
 use crate::matching::least_squares::LeastSquaresConfig;
+use crate::matching::weighted_voxel::WeightedVoxelConfig;
 use crate::sensor::filters::{AdaptiveVoxelConfig, RangeFilterConfig};
 
-/// Which pipeline variant runs.
+/// Which pipeline variant runs: a preset of the motion model and the point
+/// filter, either of which the config may override (the ablations).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Mode {
-    /// Cartographer 2D as published.
+    /// Cartographer 2D as published: the pose extrapolator and the adaptive
+    /// voxel filter.
     #[default]
     Baseline,
+    /// The paper's: the adaptive UKF and the weighted voxel filter.
+    Improved,
+}
+
+impl Mode {
+    /// The mode's name, as the config and the CLI spell it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Baseline => "baseline",
+            Self::Improved => "improved",
+        }
+    }
 }
 
 impl std::str::FromStr for Mode {
@@ -24,9 +39,20 @@ impl std::str::FromStr for Mode {
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "baseline" => Ok(Self::Baseline),
-            other => Err(format!("unknown mode '{other}' (modes: baseline)")),
+            "improved" => Ok(Self::Improved),
+            other => Err(format!("unknown mode '{other}' (modes: baseline, improved)")),
         }
     }
+}
+
+/// How a scan's points are reduced for matching.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PointFilterKind {
+    /// Cartographer's adaptive voxel filter (the baseline).
+    AdaptiveVoxel,
+    /// The weighted voxel filter (paper §III.B).
+    WeightedVoxel,
 }
 
 /// The motion model that predicts each scan's pose.
@@ -73,8 +99,12 @@ pub struct LocalSlamConfig {
     pub range_filter: RangeFilterConfig,
     /// Voxel filter edge for the inserted scan, metres.
     pub voxel_filter_size: f64,
+    /// Which point filter feeds the matcher; unset, the mode's.
+    pub point_filter: Option<PointFilterKind>,
     /// The adaptive voxel filter for matching.
     pub adaptive_voxel_filter: AdaptiveVoxelConfig,
+    /// The weighted voxel filter for matching.
+    pub weighted_voxel_filter: WeightedVoxelConfig,
     /// The adaptive voxel filter for the loop-closure point cloud.
     pub loop_closure_adaptive_voxel_filter: AdaptiveVoxelConfig,
     /// The real-time correlative search.
@@ -92,7 +122,9 @@ impl Default for LocalSlamConfig {
         Self {
             range_filter: RangeFilterConfig::default(),
             voxel_filter_size: 0.025,
+            point_filter: None,
             adaptive_voxel_filter: AdaptiveVoxelConfig::default(),
+            weighted_voxel_filter: WeightedVoxelConfig::default(),
             loop_closure_adaptive_voxel_filter: AdaptiveVoxelConfig::loop_closure(),
             real_time_correlative: CorrelativeConfig::default(),
             least_squares: LeastSquaresConfig::default(),
@@ -108,8 +140,8 @@ impl Default for LocalSlamConfig {
 pub struct SlamConfig {
     /// The pipeline variant.
     pub mode: Mode,
-    /// The motion model: `extrapolator`, `ukf` or `aukf`.
-    pub motion_model: MotionModelKind,
+    /// The motion model: `extrapolator`, `ukf` or `aukf`; unset, the mode's.
+    pub motion_model: Option<MotionModelKind>,
     /// Stream selection and reordering.
     pub input: SelectOptions,
     /// Local SLAM.
@@ -122,6 +154,30 @@ pub struct SlamConfig {
 }
 
 impl SlamConfig {
+    /// The defaults of a mode.
+    pub fn for_mode(mode: Mode) -> Self {
+        Self {
+            mode,
+            ..Self::default()
+        }
+    }
+
+    /// The motion model that runs: the config's, else the mode's.
+    pub fn motion_model(&self) -> MotionModelKind {
+        self.motion_model.unwrap_or(match self.mode {
+            Mode::Baseline => MotionModelKind::Extrapolator,
+            Mode::Improved => MotionModelKind::Aukf,
+        })
+    }
+
+    /// The point filter that runs: the config's, else the mode's.
+    pub fn point_filter(&self) -> PointFilterKind {
+        self.local.point_filter.unwrap_or(match self.mode {
+            Mode::Baseline => PointFilterKind::AdaptiveVoxel,
+            Mode::Improved => PointFilterKind::WeightedVoxel,
+        })
+    }
+
     /// Parses a TOML override on top of the defaults.
     ///
     /// ```
@@ -181,6 +237,9 @@ impl SlamConfig {
         if !(1..=12).contains(&depth) {
             return Err(format!("branch_and_bound_depth must be 1..=12, is {depth}"));
         }
+        l.weighted_voxel_filter
+            .validate()
+            .map_err(|e| format!("local.weighted_voxel_filter: {e}"))?;
         self.fusion.validate().map_err(|e| format!("fusion: {e}"))
     }
 }

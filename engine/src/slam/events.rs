@@ -7,6 +7,7 @@ use crate::fusion::ukf::UpdateDiagnostics;
 use crate::geometry::Rigid2;
 use crate::graph::optimizer::OptimizeSummary;
 use crate::grid::ProbabilityGrid;
+use crate::slam::local::PointCounts;
 
 /// One thing that happened.
 #[derive(Debug, Clone)]
@@ -21,8 +22,8 @@ pub enum Event {
         node: Option<usize>,
         /// Mean grid probability of the matched points (0 before a submap exists).
         score: f64,
-        /// Points used for matching.
-        points: usize,
+        /// Points through each filter, and the matcher's weights.
+        points: PointCounts,
     },
     /// A submap's grid changed (every few insertions, and when finished).
     SubmapUpdated {

@@ -1,18 +1,20 @@
 //! Local SLAM: a scan in, a matched pose out, and — when the robot moved
 //! enough — a node inserted into the active submaps.
 //!
-//! range filter → motion prediction → voxel filter → adaptive voxel filter →
-//! real-time correlative search → least-squares match → motion filter →
-//! submap insertion (Cartographer's `LocalTrajectoryBuilder2D`).
+//! range filter → motion prediction → voxel filter → adaptive (baseline) or
+//! weighted (improved) voxel filter → real-time correlative search →
+//! least-squares match → motion filter → submap insertion (Cartographer's
+//! `LocalTrajectoryBuilder2D`).
 
 use std::sync::Arc;
 
 use nalgebra::Point2;
 
-use super::config::{LocalSlamConfig, MotionFilterConfig};
+use super::config::{LocalSlamConfig, MotionFilterConfig, PointFilterKind};
 use crate::fusion::MotionModel;
 use crate::geometry::{Rigid2, normalize_angle};
 use crate::grid::submaps::{ActiveSubmaps, Submap};
+use crate::matching::weighted_voxel::{WeightSummary, weighted_voxel_filter};
 use crate::matching::{correlative, least_squares};
 use crate::sensor::filters::{adaptive_voxel_filter, range_filter, voxel_filter};
 use crate::sensor::{LaserScan, RangeData};
@@ -37,10 +39,27 @@ pub struct ScanResult {
     pub local_pose: Rigid2,
     /// Mean probability of the matched points (0 with no submap yet).
     pub score: f64,
-    /// Points used for matching.
-    pub points: usize,
+    /// Points through each filter.
+    pub points: PointCounts,
     /// Set when the scan became a node.
     pub insertion: Option<Insertion>,
+}
+
+/// A scan's points through each filter (the diagnostics of §2.3–2.4 and
+/// the weighted voxel filter).
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct PointCounts {
+    /// Returns after the range filter.
+    pub returns: usize,
+    /// After the fine voxel filter (what is inserted).
+    pub voxel: usize,
+    /// Voxel centroids of the weighted filter before screening (0 with the
+    /// adaptive filter).
+    pub weighted_voxels: usize,
+    /// Points the matcher used.
+    pub matched: usize,
+    /// The weights of the matched points (weighted filter only).
+    pub weights: Option<WeightSummary>,
 }
 
 /// Why a scan was not used.
@@ -90,11 +109,16 @@ pub struct LocalSlam {
     submaps: ActiveSubmaps,
     motion: Box<dyn MotionModel>,
     motion_filter: MotionFilter,
+    point_filter: PointFilterKind,
 }
 
 impl LocalSlam {
-    /// Local SLAM with a motion model.
-    pub fn new(cfg: LocalSlamConfig, motion: Box<dyn MotionModel>) -> Self {
+    /// Local SLAM with a point filter and a motion model.
+    pub fn new(
+        cfg: LocalSlamConfig,
+        point_filter: PointFilterKind,
+        motion: Box<dyn MotionModel>,
+    ) -> Self {
         let submaps = ActiveSubmaps::new(cfg.submaps.clone());
         let motion_filter = MotionFilter::new(&cfg.motion_filter);
         Self {
@@ -102,6 +126,7 @@ impl LocalSlam {
             submaps,
             motion,
             motion_filter,
+            point_filter,
         }
     }
 
@@ -129,7 +154,30 @@ impl LocalSlam {
         let prediction = self.motion.predict(time_ns);
         let returns = voxel_filter(&data.returns, self.cfg.voxel_filter_size);
         let misses = voxel_filter(&data.misses, self.cfg.voxel_filter_size);
-        let matching_points = adaptive_voxel_filter(&returns, &self.cfg.adaptive_voxel_filter);
+        let mut points = PointCounts {
+            returns: data.returns.len(),
+            voxel: returns.len(),
+            ..Default::default()
+        };
+        let (matching_points, weights) = match self.point_filter {
+            PointFilterKind::AdaptiveVoxel => (
+                adaptive_voxel_filter(&returns, &self.cfg.adaptive_voxel_filter),
+                None,
+            ),
+            PointFilterKind::WeightedVoxel => {
+                let grid = self.submaps.matching_submap().map(|s| &s.grid);
+                let (kept, unknown) = weighted_voxel_filter(
+                    &returns,
+                    grid,
+                    &prediction,
+                    &self.cfg.weighted_voxel_filter,
+                );
+                points.weighted_voxels = kept.voxels;
+                points.weights = Some(kept.summary(unknown));
+                (kept.points, Some(kept.weights))
+            }
+        };
+        points.matched = matching_points.len();
         let (local_pose, score) = match self.submaps.matching_submap() {
             None => (prediction, 0.0),
             Some(submap) => {
@@ -150,7 +198,7 @@ impl LocalSlam {
                     &prediction,
                     &initial,
                     &matching_points,
-                    None,
+                    weights.as_deref(),
                     &self.cfg.least_squares,
                 );
                 (r.pose, r.mean_probability)
@@ -161,7 +209,7 @@ impl LocalSlam {
             time_ns,
             local_pose,
             score,
-            points: matching_points.len(),
+            points,
             insertion: None,
         };
         if self.motion_filter.is_similar(time_ns, &local_pose) {

@@ -12,6 +12,6 @@ pub mod events;
 pub mod local;
 pub mod pipeline;
 
-pub use config::{Mode, MotionModelKind, SlamConfig};
+pub use config::{Mode, MotionModelKind, PointFilterKind, SlamConfig};
 pub use events::{Event, EventSink};
 pub use pipeline::{RunResult, Slam, SlamError, run_log, run_log_with_snapshots};

@@ -98,12 +98,12 @@ impl Slam {
         config.validate().map_err(SlamError::Config)?;
         let graph = GraphWorker::start(config.pose_graph.clone())
             .map_err(|e| SlamError::Worker(e.to_string()))?;
-        let motion: Box<dyn MotionModel> = match config.motion_model {
+        let motion: Box<dyn MotionModel> = match config.motion_model() {
             MotionModelKind::Extrapolator => Box::new(Extrapolator::new()),
             MotionModelKind::Ukf => Box::new(FilterMotion::new(FilterKind::Ukf, &config.fusion)),
             MotionModelKind::Aukf => Box::new(FilterMotion::new(FilterKind::Aukf, &config.fusion)),
         };
-        let local = LocalSlam::new(config.local.clone(), motion);
+        let local = LocalSlam::new(config.local.clone(), config.point_filter(), motion);
         Ok(Self {
             local,
             graph,

@@ -4,9 +4,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use mapwright_engine::eval::{self, relations, trajectory};
-
-use super::run::{Summary, run_to_dir};
+use super::compare;
 
 /// Arguments of `bench`.
 #[derive(Debug, clap::Args)]
@@ -23,6 +21,9 @@ pub struct Args {
     /// Only these datasets (aces, intel, mit-csail).
     #[arg(long, value_delimiter = ',')]
     pub only: Vec<String>,
+    /// Only these variants (baseline, aukf, weighted-voxel, improved; default all).
+    #[arg(long, value_delimiter = ',')]
+    pub variants: Vec<String>,
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
@@ -61,118 +62,70 @@ const DATASETS: &[Dataset] = &[
     },
 ];
 
-/// One row of the table.
+/// One dataset: every variant's run and Cartographer's published figures.
 #[derive(Debug, Clone, serde::Serialize)]
-pub struct Row {
+pub struct DatasetRows {
     /// Dataset name.
     pub dataset: String,
-    /// Relation errors, where relations exist.
-    pub relations: Option<eval::RelationErrors>,
-    /// ATE / RPE against the radish-corrected (GMapping) log.
-    pub reference: Option<trajectory::AteRpe>,
-    /// The run's summary.
-    pub run: Summary,
     /// Cartographer's published abs. translational / rotational error.
     pub published: Option<(f64, f64)>,
+    /// One row per variant; ATE / RPE against the radish-corrected
+    /// (GMapping) log.
+    pub rows: Vec<compare::Row>,
 }
 
 /// Runs the benchmark.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let config = match &args.config {
-        Some(p) => mapwright_engine::slam::SlamConfig::from_toml(&std::fs::read_to_string(p)?)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?,
-        None => mapwright_engine::slam::SlamConfig::default(),
-    };
-    let mut rows = Vec::new();
+    let config = super::load_config_file(args.config.as_deref())?;
+    let variants = compare::Variant::select(&args.variants)?;
+    let mut all = Vec::new();
     for d in DATASETS
         .iter()
         .filter(|d| args.only.is_empty() || args.only.iter().any(|o| o == d.name))
     {
         let log = args.data.join(d.log);
-        eprintln!("{}: mapping {} …", d.name, log.display());
-        let (result, summary) = run_to_dir(&log, &config, &args.out.join(d.name), true)?;
-        let relations = match d.relations {
-            Some(rel) => {
-                let text = std::fs::read_to_string(args.data.join(rel))
-                    .with_context(|| format!("reading {rel}"))?;
-                let rels = relations::read_relations(&text).map_err(anyhow::Error::msg)?;
-                Some(eval::relation_errors(&result.trajectory, &rels))
-            }
-            None => None,
+        let truth = compare::Truth {
+            relations: d
+                .relations
+                .map(|r| super::load_relations(&args.data.join(r)))
+                .transpose()?,
+            reference: Some(
+                super::load_reference(&args.data.join(d.corrected), Some(&log))
+                    .with_context(|| format!("reading {}", d.corrected))?,
+            ),
         };
-        let mut corrected = super::open_log(&args.data.join(d.corrected))?;
-        let mut original = super::open_log(&log)?;
-        let reference =
-            trajectory::reference_from_corrected(corrected.as_mut(), original.as_mut())?;
-        let reference = eval::ate_rpe(&result.trajectory, &reference);
-        rows.push(Row {
+        let rows = compare::run_variants(&log, &config, &variants, &truth, &args.out.join(d.name))?;
+        all.push(DatasetRows {
             dataset: d.name.into(),
-            relations,
-            reference,
-            run: summary,
             published: d.published,
+            rows,
         });
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&rows)?);
+        println!("{}", serde_json::to_string_pretty(&all)?);
     } else {
-        print!("{}", table(&rows));
+        print!("{}", table(&all));
     }
     Ok(())
 }
 
-fn table(rows: &[Row]) -> String {
+fn table(datasets: &[DatasetRows]) -> String {
     use std::fmt::Write;
     let mut out = String::new();
-    let _ = writeln!(
-        out,
-        "{:<10} {:<9} {:>5} {:>17} {:>15} {:>17} {:>8} {:>7} {:>8} {:>6} {:>5}",
-        "dataset",
-        "mode",
-        "rels",
-        "trans abs (m)",
-        "rot abs (°)",
-        "Cartographer",
-        "ATE (m)",
-        "wall s",
-        "× real",
-        "RSS",
-        "LCs"
-    );
-    for r in rows {
-        let (rels, t, ro) = match &r.relations {
-            Some(e) => (
-                e.relations.to_string(),
-                format!("{:.4} ± {:.4}", e.trans_abs_mean_m, e.trans_abs_std_m),
-                format!("{:.3} ± {:.3}", e.rot_abs_mean_deg, e.rot_abs_std_deg),
-            ),
-            None => ("-".into(), "-".into(), "-".into()),
-        };
-        let published = r
+    for d in datasets {
+        let published = d
             .published
-            .map_or("-".into(), |(t, ro)| format!("{t:.4} m {ro:.3}°"));
-        let ate = r
-            .reference
-            .map_or("-".into(), |a| format!("{:.3}", a.ate_rmse_m));
+            .map_or("-".into(), |(t, r)| format!("{t:.4} m, {r:.3}°"));
         let _ = writeln!(
             out,
-            "{:<10} {:<9} {:>5} {:>17} {:>15} {:>17} {:>8} {:>7.1} {:>7.1}× {:>4.0}Mi {:>5}",
-            r.dataset,
-            format!("{:?}", r.run.mode).to_lowercase(),
-            rels,
-            t,
-            ro,
-            published,
-            ate,
-            r.run.wall_s,
-            r.run.realtime_factor,
-            r.run.peak_rss_mib,
-            r.run.loop_closures
+            "\n{} (Cartographer, published: {published})",
+            d.dataset
         );
+        out.push_str(&compare::table(&d.rows));
     }
     let _ = writeln!(
         out,
-        "ATE: RMSE after SE(2) alignment against the radish-corrected (GMapping) logs, scans matched by content."
+        "\nATE: RMSE after SE(2) alignment against the radish-corrected (GMapping) logs, scans matched by content."
     );
     let _ = writeln!(
         out,

@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use mapwright_engine::eval::{self, relations, trajectory};
+use mapwright_engine::eval;
 
 /// Arguments of `eval`.
 #[derive(Debug, clap::Args)]
@@ -33,11 +33,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let traj =
         eval::read_tum(&text).map_err(|e| anyhow::anyhow!("{}: {e}", args.trajectory.display()))?;
     if let Some(path) = &args.relations {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("cannot read {}", path.display()))?;
-        let rels = relations::read_relations(&text)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        let e = eval::relation_errors(&traj, &rels);
+        let e = eval::relation_errors(&traj, &super::load_relations(path)?);
         if args.json {
             println!("{}", serde_json::to_string_pretty(&e)?);
         } else {
@@ -67,18 +63,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let Some(path) = &args.reference else {
         anyhow::bail!("give --relations FILE or --reference FILE");
     };
-    let reference = match &args.original {
-        Some(orig) => {
-            let mut corrected = super::open_log(path)?;
-            let mut original = super::open_log(orig)?;
-            trajectory::reference_from_corrected(corrected.as_mut(), original.as_mut())?
-        }
-        None => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("cannot read {}", path.display()))?;
-            eval::read_tum(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?
-        }
-    };
+    let reference = super::load_reference(path, args.original.as_deref())?;
     let r = eval::ate_rpe(&traj, &reference)
         .context("fewer than two reference poses fall inside the trajectory")?;
     if args.json {

@@ -1,6 +1,7 @@
 //! One module per subcommand.
 
 pub mod bench;
+pub mod compare;
 pub mod convert;
 pub mod eval;
 pub mod fuse;
@@ -12,6 +13,7 @@ pub mod stream;
 use std::path::Path;
 
 use anyhow::Context;
+use mapwright_engine::eval::{relations, trajectory};
 use mapwright_engine::logs::{self, LogReader};
 use mapwright_engine::slam::SlamConfig;
 
@@ -49,4 +51,32 @@ pub fn load_config_file(path: Option<&Path>) -> anyhow::Result<SlamConfig> {
     let text =
         std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
     SlamConfig::from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))
+}
+
+/// Reads a ground-truth relations file.
+pub fn load_relations(path: &Path) -> anyhow::Result<Vec<relations::Relation>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    relations::read_relations(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+}
+
+/// Reads a reference trajectory: TUM, or — given `original`, the raw log
+/// the estimate was computed from — a corrected CARMEN log matched to it by
+/// scan content.
+pub fn load_reference(path: &Path, original: Option<&Path>) -> anyhow::Result<trajectory::Trajectory> {
+    match original {
+        Some(orig) => {
+            let mut corrected = open_log(path)?;
+            let mut original = open_log(orig)?;
+            Ok(trajectory::reference_from_corrected(
+                corrected.as_mut(),
+                original.as_mut(),
+            )?)
+        }
+        None => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read {}", path.display()))?;
+            trajectory::read_tum(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+        }
+    }
 }

@@ -6,16 +6,17 @@ use std::time::Instant;
 
 use anyhow::Context;
 use mapwright_engine::logs::LogReader;
-use mapwright_engine::slam::{self, Event, Mode, SlamConfig};
+use mapwright_engine::slam::{self, Event, Mode, MotionModelKind, PointFilterKind, SlamConfig};
 
 /// Arguments of `run`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The log (ROS 2 MCAP, ROS 1 bag or CARMEN; gzip accepted).
     pub log: PathBuf,
-    /// Pipeline variant.
-    #[arg(long, default_value = "baseline")]
-    pub mode: Mode,
+    /// Pipeline variant, `baseline` or `improved` (default: the config's,
+    /// else baseline).
+    #[arg(long)]
+    pub mode: Option<Mode>,
     /// TOML file overriding configuration defaults.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -41,6 +42,12 @@ pub struct Args {
 pub struct Summary {
     /// Pipeline variant.
     pub mode: Mode,
+    /// The motion model that ran.
+    pub motion_model: MotionModelKind,
+    /// The point filter that fed the matcher.
+    pub point_filter: PointFilterKind,
+    /// Mean points per scan through each filter.
+    pub points: PointsSummary,
     /// Scans read.
     pub scans: u64,
     /// Scans skipped.
@@ -69,6 +76,17 @@ pub struct Summary {
     pub fusion: Option<FusionSummary>,
 }
 
+/// Mean points per matched scan through each filter.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct PointsSummary {
+    /// Returns after the range filter.
+    pub returns: f64,
+    /// After the fine voxel filter.
+    pub voxel: f64,
+    /// Used by the scan matcher.
+    pub matched: f64,
+}
+
 /// Filter updates of a UKF / AUKF motion model over a run.
 #[derive(Debug, Clone, Copy, Default, serde::Serialize)]
 pub struct FusionSummary {
@@ -83,7 +101,9 @@ pub struct FusionSummary {
 /// Loads the configuration: defaults, then the file, then the flags.
 pub fn load_config(args: &Args) -> anyhow::Result<SlamConfig> {
     let mut config = super::load_config_file(args.config.as_deref())?;
-    config.mode = args.mode;
+    if let Some(mode) = args.mode {
+        config.mode = mode;
+    }
     for (slot, v) in [
         (&mut config.input.scan_topic, &args.scan_topic),
         (&mut config.input.imu_topic, &args.imu_topic),
@@ -187,19 +207,37 @@ pub fn map_log(
 ) -> anyhow::Result<(slam::RunResult, Summary)> {
     let started = Instant::now();
     let mut fusion = FusionSummary::default();
+    let (mut points, mut matched_scans) = (PointsSummary::default(), 0u64);
     let mut sink = |e: &Event| {
-        if let Event::FilterUpdate { update, .. } = e {
-            fusion.updates += 1;
-            fusion.gated += u64::from(update.gated);
-            fusion.mean_nis += update.nis;
+        match e {
+            Event::FilterUpdate { update, .. } => {
+                fusion.updates += 1;
+                fusion.gated += u64::from(update.gated);
+                fusion.mean_nis += update.nis;
+            }
+            Event::Pose { points: p, .. } => {
+                matched_scans += 1;
+                points.returns += p.returns as f64;
+                points.voxel += p.voxel as f64;
+                points.matched += p.matched as f64;
+            }
+            _ => {}
         }
         on_event(e);
     };
     let result = slam::run_log_with_snapshots(reader, config, snapshot_every, &mut sink)?;
     let wall_s = started.elapsed().as_secs_f64();
     let map = result.map();
+    let n = matched_scans.max(1) as f64;
     let summary = Summary {
         mode: config.mode,
+        motion_model: config.motion_model(),
+        point_filter: config.point_filter(),
+        points: PointsSummary {
+            returns: points.returns / n,
+            voxel: points.voxel / n,
+            matched: points.matched / n,
+        },
         scans: result.scans,
         skipped_scans: result.skipped_scans,
         nodes: result.trajectory.len(),

@@ -1,0 +1,378 @@
+//! The weighted voxel filter (paper §III.B, eqs. 20–26): the improved mode's
+//! replacement for Cartographer's adaptive voxel filter.
+//!
+//! 1. Voxelize the scan; each voxel keeps its centroid and point count (20).
+//! 2. Place each centroid in the active submap with the predicted pose (21).
+//! 3. Weight it (22–23): a *redundancy* term, low where the submap cell is
+//!    already confidently occupied (the grid's odds encode how many scans
+//!    hit it: the point adds little), high where the cell is unknown, free
+//!    or uncertain; times a *support* term, low for an isolated return with
+//!    no neighbour within one voxel (likely noise).
+//! 4. Screen (24–25): drop centroids whose weight is below a fraction of the
+//!    mean, then resample by weight down to a target count, never below a
+//!    floor that keeps the scan matchable.
+//! 5. The kept points' weights become the matcher's per-point weights (26);
+//!    the per-cell state the redundancy term reads is the submap's grid,
+//!    which the insertion after matching updates.
+//!
+//! Systematic resampling runs over the centroids in beam order, so the kept
+//! points keep the scan's angular spread; it is deterministic (offset ½).
+
+use std::collections::HashMap;
+
+use nalgebra::Point2;
+
+use crate::geometry::Rigid2;
+use crate::grid::{MAX_PROBABILITY, ProbabilityGrid};
+use crate::sensor::filters::voxel_key;
+
+/// How the screened centroids are cut down to the target count.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Resampling {
+    /// Systematic (low-variance) resampling by weight, duplicates merged.
+    #[default]
+    Systematic,
+    /// The `target_points` heaviest centroids.
+    TopK,
+}
+
+/// Weighted voxel filter parameters.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WeightedVoxelConfig {
+    /// Voxel edge, metres (eq. 20).
+    pub voxel_size: f64,
+    /// Points wanted after screening.
+    pub target_points: usize,
+    /// Never fewer points than this (or all there are).
+    pub min_points: usize,
+    /// Centroids lighter than this fraction of the mean weight are dropped.
+    pub min_relative_weight: f64,
+    /// Redundancy of a cell at the grid's maximum probability: a point there
+    /// keeps this fraction of its weight (1 = no redundancy weighting).
+    pub redundancy_floor: f64,
+    /// Points in a voxel's 3 × 3 neighbourhood (itself included) for full
+    /// support; fewer scale the weight down proportionally.
+    pub support_points: usize,
+    /// How the screened centroids are cut to `target_points`.
+    pub resampling: Resampling,
+}
+
+impl Default for WeightedVoxelConfig {
+    fn default() -> Self {
+        Self {
+            voxel_size: 0.05,
+            target_points: 200,
+            min_points: 100,
+            min_relative_weight: 0.5,
+            redundancy_floor: 0.3,
+            support_points: 2,
+            resampling: Resampling::Systematic,
+        }
+    }
+}
+
+impl WeightedVoxelConfig {
+    /// Rejects values the filter cannot work with.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.voxel_size.is_finite() && self.voxel_size > 0.0) {
+            return Err(format!("voxel_size must be positive, is {}", self.voxel_size));
+        }
+        if self.target_points == 0 || self.min_points > self.target_points {
+            return Err("need 0 < min_points <= target_points".into());
+        }
+        if !(0.0..=1.0).contains(&self.redundancy_floor)
+            || !(0.0..=1.0).contains(&self.min_relative_weight)
+        {
+            return Err("redundancy_floor and min_relative_weight must be in [0, 1]".into());
+        }
+        if self.support_points == 0 {
+            return Err("support_points must be at least 1".into());
+        }
+        Ok(())
+    }
+}
+
+/// Points with their weights, for the matcher.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct WeightedPoints {
+    /// Voxel centroids kept, tracking frame, in beam order.
+    pub points: Vec<Point2<f64>>,
+    /// Their weights, summing to 1.
+    pub weights: Vec<f64>,
+    /// Centroids before screening.
+    pub voxels: usize,
+}
+
+/// Min, mean and max of the kept weights, times the number kept (so 1 is
+/// uniform).
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct WeightSummary {
+    /// Lightest, relative to uniform.
+    pub min: f64,
+    /// Heaviest, relative to uniform.
+    pub max: f64,
+    /// Fraction of kept points whose cell was unknown in the submap.
+    pub unknown_fraction: f64,
+}
+
+impl WeightedPoints {
+    /// The weight summary of the kept points.
+    pub fn summary(&self, unknown: usize) -> WeightSummary {
+        let n = self.weights.len().max(1) as f64;
+        let (min, max) = self
+            .weights
+            .iter()
+            .fold((f64::INFINITY, 0.0f64), |(lo, hi), &w| (lo.min(w), hi.max(w)));
+        WeightSummary {
+            min: if self.weights.is_empty() { 0.0 } else { min * n },
+            max: max * n,
+            unknown_fraction: unknown as f64 / n,
+        }
+    }
+}
+
+struct Voxel {
+    sum: Point2<f64>,
+    count: usize,
+    first: usize,
+}
+
+/// Voxel centroids and counts, in the order of each voxel's first point.
+fn voxelize(points: &[Point2<f64>], size: f64) -> (Vec<(Point2<f64>, usize)>, HashMap<(i64, i64), usize>) {
+    let mut voxels: HashMap<(i64, i64), Voxel> = HashMap::with_capacity(points.len());
+    for (i, p) in points.iter().enumerate() {
+        let v = voxels.entry(voxel_key(p, size)).or_insert(Voxel {
+            sum: Point2::origin(),
+            count: 0,
+            first: i,
+        });
+        v.sum.coords += p.coords;
+        v.count += 1;
+    }
+    let counts: HashMap<(i64, i64), usize> = voxels.iter().map(|(k, v)| (*k, v.count)).collect();
+    let mut ordered: Vec<&Voxel> = voxels.values().collect();
+    ordered.sort_unstable_by_key(|v| v.first);
+    let centroids = ordered
+        .iter()
+        .map(|v| (v.sum / v.count as f64, v.count))
+        .collect();
+    (centroids, counts)
+}
+
+/// The redundancy term: 1 for an unknown, free or uncertain cell, falling
+/// linearly to `floor` as the cell's probability reaches the grid maximum.
+fn redundancy(probability: Option<f32>, floor: f64) -> f64 {
+    match probability {
+        None => 1.0,
+        Some(p) => {
+            let confidence = ((f64::from(p) - 0.5) / (f64::from(MAX_PROBABILITY) - 0.5)).clamp(0.0, 1.0);
+            1.0 - (1.0 - floor) * confidence
+        }
+    }
+}
+
+/// Filters and weights `points` (tracking frame) for matching against
+/// `grid` from `prediction`. With no grid (the first scan) only the voxel,
+/// support and screening steps apply. Returns the kept points and how many
+/// of them fell on unknown cells.
+///
+/// ```
+/// use mapwright_engine::matching::weighted_voxel::{weighted_voxel_filter, WeightedVoxelConfig};
+/// use mapwright_engine::geometry::Rigid2;
+/// use nalgebra::Point2;
+/// // A 10 m wall sampled every 1 cm: 200 voxels of 5 cm.
+/// let wall: Vec<_> = (0..1000).map(|i| Point2::new(2.0, -5.0 + 0.01 * i as f64)).collect();
+/// let cfg = WeightedVoxelConfig { target_points: 50, min_points: 20, ..Default::default() };
+/// let (kept, _) = weighted_voxel_filter(&wall, None, &Rigid2::identity(), &cfg);
+/// assert_eq!(kept.voxels, 200);
+/// assert!(kept.points.len() <= 50 && kept.points.len() >= 20);
+/// assert!((kept.weights.iter().sum::<f64>() - 1.0).abs() < 1e-9);
+/// ```
+pub fn weighted_voxel_filter(
+    points: &[Point2<f64>],
+    grid: Option<&ProbabilityGrid>,
+    prediction: &Rigid2,
+    cfg: &WeightedVoxelConfig,
+) -> (WeightedPoints, usize) {
+    let (centroids, counts) = voxelize(points, cfg.voxel_size);
+    let voxels = centroids.len();
+    let mut unknown = Vec::with_capacity(voxels);
+    let weights: Vec<f64> = centroids
+        .iter()
+        .map(|(c, _)| {
+            let (kx, ky) = voxel_key(c, cfg.voxel_size);
+            let neighbourhood: usize = (-1..=1)
+                .flat_map(|dx| (-1..=1).map(move |dy| (kx + dx, ky + dy)))
+                .filter_map(|k| counts.get(&k))
+                .sum();
+            let support = (neighbourhood.min(cfg.support_points)) as f64 / cfg.support_points as f64;
+            let probability = grid.and_then(|g| g.probability(g.limits().cell_of(&(prediction * c))));
+            unknown.push(probability.is_none());
+            redundancy(probability, cfg.redundancy_floor) * support
+        })
+        .collect();
+    let kept = screen(&weights, cfg);
+    let unknown_kept = kept.iter().filter(|&&i| unknown[i]).count();
+    let sum: f64 = kept.iter().map(|&i| weights[i]).sum();
+    let result = WeightedPoints {
+        points: kept.iter().map(|&i| centroids[i].0).collect(),
+        weights: kept
+            .iter()
+            .map(|&i| if sum > 0.0 { weights[i] / sum } else { 1.0 / kept.len() as f64 })
+            .collect(),
+        voxels,
+    };
+    (result, unknown_kept)
+}
+
+/// Indices (ascending) of the centroids that survive screening.
+fn screen(weights: &[f64], cfg: &WeightedVoxelConfig) -> Vec<usize> {
+    let n = weights.len();
+    let floor = cfg.min_points.min(n);
+    let mean = weights.iter().sum::<f64>() / n.max(1) as f64;
+    let mut kept: Vec<usize> = (0..n)
+        .filter(|&i| weights[i] > 0.0 && weights[i] >= cfg.min_relative_weight * mean)
+        .collect();
+    if kept.len() > cfg.target_points {
+        kept = match cfg.resampling {
+            Resampling::TopK => heaviest(&kept, weights, cfg.target_points),
+            Resampling::Systematic => systematic(&kept, weights, cfg.target_points),
+        };
+    }
+    if kept.len() < floor {
+        let all: Vec<usize> = (0..n).collect();
+        kept = heaviest(&all, weights, floor);
+    }
+    kept
+}
+
+/// The `k` heaviest of `candidates`, ascending by index (ties keep the
+/// earlier index).
+fn heaviest(candidates: &[usize], weights: &[f64], k: usize) -> Vec<usize> {
+    let mut by_weight = candidates.to_vec();
+    by_weight.sort_by(|&a, &b| weights[b].total_cmp(&weights[a]).then(a.cmp(&b)));
+    by_weight.truncate(k);
+    by_weight.sort_unstable();
+    by_weight
+}
+
+/// Systematic resampling of `k` draws from `candidates` by weight, each
+/// drawn index kept once.
+fn systematic(candidates: &[usize], weights: &[f64], k: usize) -> Vec<usize> {
+    let total: f64 = candidates.iter().map(|&i| weights[i]).sum();
+    if total <= 0.0 || k == 0 {
+        return Vec::new();
+    }
+    let step = total / k as f64;
+    let mut next = 0.5 * step;
+    let mut cumulative = 0.0;
+    let mut out = Vec::with_capacity(k);
+    for &i in candidates {
+        cumulative += weights[i];
+        if cumulative > next {
+            out.push(i);
+            while cumulative > next {
+                next += step;
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::rigid;
+
+    fn cfg() -> WeightedVoxelConfig {
+        WeightedVoxelConfig::default()
+    }
+
+    #[test]
+    fn centroids_and_counts() {
+        let pts = [
+            Point2::new(0.01, 0.01),
+            Point2::new(0.03, 0.03),
+            Point2::new(0.5, 0.5),
+        ];
+        let (c, counts) = voxelize(&pts, 0.05);
+        assert_eq!(c.len(), 2);
+        assert!((c[0].0 - Point2::new(0.02, 0.02)).norm() < 1e-12);
+        assert_eq!((c[0].1, c[1].1), (2, 1));
+        assert_eq!(counts.values().sum::<usize>(), 3);
+    }
+
+    #[test]
+    fn isolated_returns_weigh_less_than_supported_ones() {
+        // A dense wall and one lone return far from it.
+        let mut pts: Vec<Point2<f64>> = (0..40).map(|i| Point2::new(1.0, 0.01 * i as f64)).collect();
+        pts.push(Point2::new(3.0, 3.0));
+        let c = WeightedVoxelConfig {
+            min_relative_weight: 0.0,
+            ..cfg()
+        };
+        let (out, _) = weighted_voxel_filter(&pts, None, &Rigid2::identity(), &c);
+        let lone = out.points.iter().position(|p| p.x == 3.0).expect("kept");
+        let wall = out.weights[0];
+        assert!((out.weights[lone] - 0.5 * wall).abs() < 1e-12);
+    }
+
+    #[test]
+    fn confidently_mapped_cells_weigh_less_than_unknown_ones() {
+        let mut grid = ProbabilityGrid::new(Point2::origin(), 0.05, 200, 200);
+        let mapped = Point2::new(1.0, 0.0);
+        grid.set_probability_at(&mapped, MAX_PROBABILITY);
+        // Predicted pose shifts the tracking frame by +1 m in x.
+        let pose = rigid(1.0, 0.0, 0.0);
+        let pts: Vec<Point2<f64>> = (0..3)
+            .flat_map(|i| [Point2::new(0.0 + 0.01 * i as f64, 0.01), Point2::new(2.0 + 0.01 * i as f64, 0.01)])
+            .collect();
+        let c = WeightedVoxelConfig {
+            min_relative_weight: 0.0,
+            min_points: 1,
+            ..cfg()
+        };
+        let (out, unknown) = weighted_voxel_filter(&pts, Some(&grid), &pose, &c);
+        assert_eq!((out.points.len(), unknown), (2, 1));
+        let ratio = out.weights[0] / out.weights[1];
+        assert!((ratio - c.redundancy_floor).abs() < 1e-6, "{ratio}");
+    }
+
+    #[test]
+    fn screening_hits_the_target_and_respects_the_floor() {
+        let weights: Vec<f64> = (0..1000).map(|i| 1.0 + (i % 7) as f64).collect();
+        for resampling in [Resampling::Systematic, Resampling::TopK] {
+            let c = WeightedVoxelConfig {
+                target_points: 100,
+                min_points: 60,
+                resampling,
+                ..cfg()
+            };
+            let kept = screen(&weights, &c);
+            assert!(kept.len() <= 100 && kept.len() >= 60, "{resampling:?}: {}", kept.len());
+            assert!(kept.windows(2).all(|w| w[0] < w[1]));
+        }
+        // Everything below the relative threshold: the floor still holds.
+        let mut w = vec![1e-6; 300];
+        w[0] = 1.0;
+        let c = WeightedVoxelConfig {
+            min_points: 50,
+            ..cfg()
+        };
+        assert_eq!(screen(&w, &c).len(), 50);
+    }
+
+    #[test]
+    fn systematic_resampling_draws_in_proportion_to_weight() {
+        // Two halves, the second three times heavier: of 100 draws about
+        // 25 land in the first half (each index at most once).
+        let weights: Vec<f64> = (0..1000).map(|i| if i < 500 { 1.0 } else { 3.0 }).collect();
+        let all: Vec<usize> = (0..1000).collect();
+        let kept = systematic(&all, &weights, 100);
+        let first = kept.iter().filter(|&&i| i < 500).count();
+        assert_eq!(kept.len(), 100);
+        assert!((first as i64 - 25).abs() <= 1, "{first}");
+    }
+}
