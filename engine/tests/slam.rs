@@ -138,7 +138,7 @@ fn time_going_backwards_and_huge_scans_do_not_break_the_run() {
 #[test]
 fn the_aukf_motion_model_reports_every_odometry_and_pose_update() {
     let config = SlamConfig {
-        motion_model: slam::MotionModelKind::Aukf,
+        motion_model: Some(slam::MotionModelKind::Aukf),
         ..SlamConfig::default()
     };
     let bytes = sample_excerpt(60.0);
@@ -162,4 +162,69 @@ fn the_aukf_motion_model_reports_every_odometry_and_pose_update() {
         "{odometry} odometry updates for {scans} scans"
     );
     assert!(result.trajectory.len() > 50);
+}
+
+#[test]
+fn the_weighted_voxel_filter_matches_fewer_points_at_the_baselines_accuracy() {
+    let bytes = sample();
+    let rels =
+        read_relations(&std::fs::read_to_string(common::data("aces/aces.relations")).unwrap())
+            .unwrap();
+    let mut config = SlamConfig::default();
+    config.local.point_filter = Some(slam::PointFilterKind::WeightedVoxel);
+    let wv = &config.local.weighted_voxel_filter;
+    let (target, floor) = (wv.target_points, wv.min_points);
+    let (mut weighted, mut matched, mut scans) = (0, 0usize, 0usize);
+    let mut sink = |e: &slam::Event| {
+        if let slam::Event::Pose { points, .. } = e {
+            scans += 1;
+            matched += points.matched;
+            // Screening never exceeds the target, never drops below the
+            // floor unless the scan has fewer voxels, and reports weights.
+            assert!(points.matched <= target, "{points:?}");
+            assert!(
+                points.matched >= floor.min(points.weighted_voxels),
+                "{points:?}"
+            );
+            let w = points.weights.expect("weighted filter reports weights");
+            assert!(
+                w.min > 0.0 && w.min <= 1.0 + 1e-9 && w.max >= 1.0 - 1e-9,
+                "{w:?}"
+            );
+            weighted += 1;
+        }
+    };
+    let result = slam::run_log(logs::open(&bytes[..]).unwrap(), &config, &mut sink).unwrap();
+    assert_eq!(weighted, scans);
+    let e = relation_errors(&result.trajectory, &rels);
+    // The same bar as the baseline test above, with at most the target per scan.
+    assert!(
+        e.trans_abs_mean_m < 0.06 && e.rot_abs_mean_deg < 1.0,
+        "{e:?}"
+    );
+    assert!((matched as f64 / scans as f64) <= target as f64);
+}
+
+#[test]
+fn the_improved_mode_runs_the_aukf_and_the_weighted_voxel_filter() {
+    let config = SlamConfig::for_mode(slam::Mode::Improved);
+    assert_eq!(config.motion_model(), slam::MotionModelKind::Aukf);
+    assert_eq!(config.point_filter(), slam::PointFilterKind::WeightedVoxel);
+    let bytes = sample_excerpt(30.0);
+    let (mut filter_updates, mut weighted) = (0, 0);
+    let mut sink = |e: &slam::Event| match e {
+        slam::Event::FilterUpdate { .. } => filter_updates += 1,
+        slam::Event::Pose { points, .. } => weighted += usize::from(points.weights.is_some()),
+        _ => {}
+    };
+    let result = slam::run_log(logs::open(&bytes[..]).unwrap(), &config, &mut sink).unwrap();
+    assert!(result.trajectory.len() > 20 && filter_updates > 20 && weighted > 20);
+    // An explicit switch overrides the mode: the ablation.
+    let mut ablation = config.clone();
+    ablation.motion_model = Some(slam::MotionModelKind::Extrapolator);
+    assert_eq!(ablation.motion_model(), slam::MotionModelKind::Extrapolator);
+    assert_eq!(
+        ablation.point_filter(),
+        slam::PointFilterKind::WeightedVoxel
+    );
 }

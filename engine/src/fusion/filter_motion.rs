@@ -3,6 +3,12 @@
 //! the next scan's pose and reporting how uncertain the motion between two
 //! scans was.
 //!
+//! With matched-pose feedback off, the filter sees only the IMU and the
+//! odometry — a fused odometry, as the paper feeds Cartographer — and the
+//! prediction composes its increment since the last scan onto the last
+//! matched pose, as the extrapolator does with raw odometry; the pose graph
+//! then weighs the odometry with its fixed weights.
+//!
 //! The motion covariance between two times is the sum of the filter's
 //! prediction growth, P⁻(t_k) − P⁺(t_{k−1}) in the frame of the earlier pose,
 //! over the scans between them: what the IMU and odometry alone say about the
@@ -35,12 +41,20 @@ pub struct FilterMotion {
     last_posterior: Option<Matrix3<f64>>,
     diagnostics: Vec<(i64, UpdateDiagnostics)>,
     initialised: bool,
+    /// `None`: matched poses are fused. Otherwise the last matched pose
+    /// and the fused odometry pose at its time.
+    without_feedback: Option<Option<(Rigid2, Rigid2)>>,
+    /// Fused odometry poses (no feedback only), for graph odometry.
+    fused: OdometryBuffer,
 }
 
 impl FilterMotion {
-    /// A motion model running `kind` (`ukf` or `aukf`) with `config`.
-    pub fn new(kind: FilterKind, config: &UkfConfig) -> Self {
+    /// A motion model running `kind` (`ukf` or `aukf`) with `config`;
+    /// `feedback`: whether matched poses are fused too.
+    pub fn new(kind: FilterKind, config: &UkfConfig, feedback: bool) -> Self {
         Self {
+            without_feedback: (!feedback).then_some(None),
+            fused: OdometryBuffer::default(),
             fuser: Fuser::new(kind, config),
             odometry: OdometryBuffer::default(),
             growth: VecDeque::new(),
@@ -98,6 +112,15 @@ impl MotionModel for FilterMotion {
     }
 
     fn add_pose(&mut self, time_ns: i64, pose: &Rigid2) {
+        if let Some(anchor) = &mut self.without_feedback {
+            self.fuser.advance_to(time_ns);
+            let fused: Rigid2 = self.fuser.pose().into();
+            *anchor = Some((*pose, fused));
+            self.fused.push(time_ns, fused);
+            self.fused.trim_before(time_ns - HISTORY_NS);
+            self.odometry.trim_before(time_ns - HISTORY_NS);
+            return;
+        }
         if !self.initialised {
             // The first scan defines the local frame.
             self.fuser.set_pose(time_ns, pose);
@@ -139,13 +162,24 @@ impl MotionModel for FilterMotion {
     }
 
     fn predict(&mut self, time_ns: i64) -> Rigid2 {
-        self.fuser.pose_at(time_ns).into()
+        match self.without_feedback {
+            None => self.fuser.pose_at(time_ns).into(),
+            Some(None) => Rigid2::identity(),
+            Some(Some((matched, fused))) => {
+                matched * fused.inverse() * Rigid2::from(self.fuser.pose_at(time_ns))
+            }
+        }
     }
 
     /// The filter's predicted motion (IMU + odometry, before each scan
     /// match) composed over the scans between the two times; the raw
     /// odometry where the filter has no record.
     fn odometry_between(&self, from_ns: i64, to_ns: i64) -> Option<Rigid2> {
+        if self.without_feedback.is_some() {
+            let a = self.fused.at(from_ns)?;
+            let b = self.fused.at(to_ns)?;
+            return Some(a.inverse() * b);
+        }
         let steps: Vec<&(i64, Rigid2, Matrix3<f64>)> = self.steps(from_ns, to_ns).collect();
         if !steps.is_empty() {
             return Some(steps.iter().fold(Rigid2::identity(), |acc, s| acc * s.1));
@@ -156,6 +190,9 @@ impl MotionModel for FilterMotion {
     }
 
     fn motion_covariance(&self, from_ns: i64, to_ns: i64) -> Option<Matrix3<f64>> {
+        if self.without_feedback.is_some() {
+            return None;
+        }
         // Each step's covariance is in the frame of its start: rotate into
         // the frame of the first pose as the motions compose.
         let mut sum = Matrix3::zeros();

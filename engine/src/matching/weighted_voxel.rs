@@ -63,8 +63,11 @@ impl Default for WeightedVoxelConfig {
     fn default() -> Self {
         Self {
             voxel_size: 0.05,
-            target_points: 200,
-            min_points: 100,
+            // 30 % below what the adaptive filter keeps on the Freiburg
+            // logs (≈ 170 per scan), with the floor well above what a
+            // match needs.
+            target_points: 120,
+            min_points: 90,
             min_relative_weight: 0.5,
             redundancy_floor: 0.3,
             support_points: 2,
@@ -77,7 +80,10 @@ impl WeightedVoxelConfig {
     /// Rejects values the filter cannot work with.
     pub fn validate(&self) -> Result<(), String> {
         if !(self.voxel_size.is_finite() && self.voxel_size > 0.0) {
-            return Err(format!("voxel_size must be positive, is {}", self.voxel_size));
+            return Err(format!(
+                "voxel_size must be positive, is {}",
+                self.voxel_size
+            ));
         }
         if self.target_points == 0 || self.min_points > self.target_points {
             return Err("need 0 < min_points <= target_points".into());
@@ -124,9 +130,15 @@ impl WeightedPoints {
         let (min, max) = self
             .weights
             .iter()
-            .fold((f64::INFINITY, 0.0f64), |(lo, hi), &w| (lo.min(w), hi.max(w)));
+            .fold((f64::INFINITY, 0.0f64), |(lo, hi), &w| {
+                (lo.min(w), hi.max(w))
+            });
         WeightSummary {
-            min: if self.weights.is_empty() { 0.0 } else { min * n },
+            min: if self.weights.is_empty() {
+                0.0
+            } else {
+                min * n
+            },
             max: max * n,
             unknown_fraction: unknown as f64 / n,
         }
@@ -139,8 +151,12 @@ struct Voxel {
     first: usize,
 }
 
-/// Voxel centroids and counts, in the order of each voxel's first point.
-fn voxelize(points: &[Point2<f64>], size: f64) -> (Vec<(Point2<f64>, usize)>, HashMap<(i64, i64), usize>) {
+/// Points per voxel.
+type VoxelCounts = HashMap<(i64, i64), usize>;
+
+/// Voxel centroids, in the order of each voxel's first point, and the
+/// points per voxel.
+fn voxelize(points: &[Point2<f64>], size: f64) -> (Vec<Point2<f64>>, VoxelCounts) {
     let mut voxels: HashMap<(i64, i64), Voxel> = HashMap::with_capacity(points.len());
     for (i, p) in points.iter().enumerate() {
         let v = voxels.entry(voxel_key(p, size)).or_insert(Voxel {
@@ -151,13 +167,10 @@ fn voxelize(points: &[Point2<f64>], size: f64) -> (Vec<(Point2<f64>, usize)>, Ha
         v.sum.coords += p.coords;
         v.count += 1;
     }
-    let counts: HashMap<(i64, i64), usize> = voxels.iter().map(|(k, v)| (*k, v.count)).collect();
+    let counts: VoxelCounts = voxels.iter().map(|(k, v)| (*k, v.count)).collect();
     let mut ordered: Vec<&Voxel> = voxels.values().collect();
     ordered.sort_unstable_by_key(|v| v.first);
-    let centroids = ordered
-        .iter()
-        .map(|v| (v.sum / v.count as f64, v.count))
-        .collect();
+    let centroids = ordered.iter().map(|v| v.sum / v.count as f64).collect();
     (centroids, counts)
 }
 
@@ -167,7 +180,8 @@ fn redundancy(probability: Option<f32>, floor: f64) -> f64 {
     match probability {
         None => 1.0,
         Some(p) => {
-            let confidence = ((f64::from(p) - 0.5) / (f64::from(MAX_PROBABILITY) - 0.5)).clamp(0.0, 1.0);
+            let confidence =
+                ((f64::from(p) - 0.5) / (f64::from(MAX_PROBABILITY) - 0.5)).clamp(0.0, 1.0);
             1.0 - (1.0 - floor) * confidence
         }
     }
@@ -201,14 +215,16 @@ pub fn weighted_voxel_filter(
     let mut unknown = Vec::with_capacity(voxels);
     let weights: Vec<f64> = centroids
         .iter()
-        .map(|(c, _)| {
+        .map(|c| {
             let (kx, ky) = voxel_key(c, cfg.voxel_size);
             let neighbourhood: usize = (-1..=1)
                 .flat_map(|dx| (-1..=1).map(move |dy| (kx + dx, ky + dy)))
                 .filter_map(|k| counts.get(&k))
                 .sum();
-            let support = (neighbourhood.min(cfg.support_points)) as f64 / cfg.support_points as f64;
-            let probability = grid.and_then(|g| g.probability(g.limits().cell_of(&(prediction * c))));
+            let support =
+                (neighbourhood.min(cfg.support_points)) as f64 / cfg.support_points as f64;
+            let probability =
+                grid.and_then(|g| g.probability(g.limits().cell_of(&(prediction * c))));
             unknown.push(probability.is_none());
             redundancy(probability, cfg.redundancy_floor) * support
         })
@@ -217,10 +233,16 @@ pub fn weighted_voxel_filter(
     let unknown_kept = kept.iter().filter(|&&i| unknown[i]).count();
     let sum: f64 = kept.iter().map(|&i| weights[i]).sum();
     let result = WeightedPoints {
-        points: kept.iter().map(|&i| centroids[i].0).collect(),
+        points: kept.iter().map(|&i| centroids[i]).collect(),
         weights: kept
             .iter()
-            .map(|&i| if sum > 0.0 { weights[i] / sum } else { 1.0 / kept.len() as f64 })
+            .map(|&i| {
+                if sum > 0.0 {
+                    weights[i] / sum
+                } else {
+                    1.0 / kept.len() as f64
+                }
+            })
             .collect(),
         voxels,
     };
@@ -299,15 +321,15 @@ mod tests {
         ];
         let (c, counts) = voxelize(&pts, 0.05);
         assert_eq!(c.len(), 2);
-        assert!((c[0].0 - Point2::new(0.02, 0.02)).norm() < 1e-12);
-        assert_eq!((c[0].1, c[1].1), (2, 1));
-        assert_eq!(counts.values().sum::<usize>(), 3);
+        assert!((c[0] - Point2::new(0.02, 0.02)).norm() < 1e-12);
+        assert_eq!((counts[&(0, 0)], counts[&(10, 10)]), (2, 1));
     }
 
     #[test]
     fn isolated_returns_weigh_less_than_supported_ones() {
         // A dense wall and one lone return far from it.
-        let mut pts: Vec<Point2<f64>> = (0..40).map(|i| Point2::new(1.0, 0.01 * i as f64)).collect();
+        let mut pts: Vec<Point2<f64>> =
+            (0..40).map(|i| Point2::new(1.0, 0.01 * i as f64)).collect();
         pts.push(Point2::new(3.0, 3.0));
         let c = WeightedVoxelConfig {
             min_relative_weight: 0.0,
@@ -327,7 +349,12 @@ mod tests {
         // Predicted pose shifts the tracking frame by +1 m in x.
         let pose = rigid(1.0, 0.0, 0.0);
         let pts: Vec<Point2<f64>> = (0..3)
-            .flat_map(|i| [Point2::new(0.0 + 0.01 * i as f64, 0.01), Point2::new(2.0 + 0.01 * i as f64, 0.01)])
+            .flat_map(|i| {
+                [
+                    Point2::new(0.0 + 0.01 * i as f64, 0.01),
+                    Point2::new(2.0 + 0.01 * i as f64, 0.01),
+                ]
+            })
             .collect();
         let c = WeightedVoxelConfig {
             min_relative_weight: 0.0,
@@ -351,7 +378,11 @@ mod tests {
                 ..cfg()
             };
             let kept = screen(&weights, &c);
-            assert!(kept.len() <= 100 && kept.len() >= 60, "{resampling:?}: {}", kept.len());
+            assert!(
+                kept.len() <= 100 && kept.len() >= 60,
+                "{resampling:?}: {}",
+                kept.len()
+            );
             assert!(kept.windows(2).all(|w| w[0] < w[1]));
         }
         // Everything below the relative threshold: the floor still holds.

@@ -40,7 +40,9 @@ impl std::str::FromStr for Mode {
         match s {
             "baseline" => Ok(Self::Baseline),
             "improved" => Ok(Self::Improved),
-            other => Err(format!("unknown mode '{other}' (modes: baseline, improved)")),
+            other => Err(format!(
+                "unknown mode '{other}' (modes: baseline, improved)"
+            )),
         }
     }
 }
@@ -135,13 +137,17 @@ impl Default for LocalSlamConfig {
 }
 
 /// Everything the engine is configured by.
-#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SlamConfig {
     /// The pipeline variant.
     pub mode: Mode,
     /// The motion model: `extrapolator`, `ukf` or `aukf`; unset, the mode's.
     pub motion_model: Option<MotionModelKind>,
+    /// Whether the `ukf` / `aukf` motion models fuse each matched pose as a
+    /// measurement (true), or run on IMU and odometry alone as a fused
+    /// odometry composed onto the last matched pose (false).
+    pub matched_pose_feedback: bool,
     /// Stream selection and reordering.
     pub input: SelectOptions,
     /// Local SLAM.
@@ -151,6 +157,20 @@ pub struct SlamConfig {
     /// The (adaptive) UKF of IMU and wheel odometry: used by the `ukf` and
     /// `aukf` motion models, `mapwright fuse` and `mapwright simulate`.
     pub fusion: UkfConfig,
+}
+
+impl Default for SlamConfig {
+    fn default() -> Self {
+        Self {
+            mode: Mode::default(),
+            motion_model: None,
+            matched_pose_feedback: true,
+            input: SelectOptions::default(),
+            local: LocalSlamConfig::default(),
+            pose_graph: PoseGraphConfig::default(),
+            fusion: UkfConfig::default(),
+        }
+    }
 }
 
 impl SlamConfig {

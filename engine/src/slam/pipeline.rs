@@ -100,8 +100,16 @@ impl Slam {
             .map_err(|e| SlamError::Worker(e.to_string()))?;
         let motion: Box<dyn MotionModel> = match config.motion_model() {
             MotionModelKind::Extrapolator => Box::new(Extrapolator::new()),
-            MotionModelKind::Ukf => Box::new(FilterMotion::new(FilterKind::Ukf, &config.fusion)),
-            MotionModelKind::Aukf => Box::new(FilterMotion::new(FilterKind::Aukf, &config.fusion)),
+            MotionModelKind::Ukf => Box::new(FilterMotion::new(
+                FilterKind::Ukf,
+                &config.fusion,
+                config.matched_pose_feedback,
+            )),
+            MotionModelKind::Aukf => Box::new(FilterMotion::new(
+                FilterKind::Aukf,
+                &config.fusion,
+                config.matched_pose_feedback,
+            )),
         };
         let local = LocalSlam::new(config.local.clone(), config.point_filter(), motion);
         Ok(Self {

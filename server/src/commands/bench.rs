@@ -3,8 +3,8 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
 use super::compare;
+use anyhow::Context;
 
 /// Arguments of `bench`.
 #[derive(Debug, clap::Args)]

@@ -165,11 +165,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .transpose()?,
     };
     let out = args.out.clone().unwrap_or_else(|| {
-        let stem = args.log.file_name().and_then(|s| s.to_str()).unwrap_or("log");
+        let stem = args
+            .log
+            .file_name()
+            .and_then(|s| s.to_str())
+            .unwrap_or("log");
         PathBuf::from("out/compare").join(stem.split('.').next().unwrap_or(stem))
     });
     let rows = run_variants(&args.log, &base, &variants, &truth, &out)?;
-    super::write_atomic(&out.join("compare.json"), &serde_json::to_vec_pretty(&rows)?)?;
+    super::write_atomic(
+        &out.join("compare.json"),
+        &serde_json::to_vec_pretty(&rows)?,
+    )?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&rows)?);
     } else {

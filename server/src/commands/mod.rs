@@ -63,7 +63,10 @@ pub fn load_relations(path: &Path) -> anyhow::Result<Vec<relations::Relation>> {
 /// Reads a reference trajectory: TUM, or — given `original`, the raw log
 /// the estimate was computed from — a corrected CARMEN log matched to it by
 /// scan content.
-pub fn load_reference(path: &Path, original: Option<&Path>) -> anyhow::Result<trajectory::Trajectory> {
+pub fn load_reference(
+    path: &Path,
+    original: Option<&Path>,
+) -> anyhow::Result<trajectory::Trajectory> {
     match original {
         Some(orig) => {
             let mut corrected = open_log(path)?;
