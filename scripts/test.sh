@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # Runs every test of the project: formatting and lints, the Rust unit and
 # integration tests, and the Python cross-checks against independent
-# implementations. Installs what it needs (a Python venv with pinned
-# packages) and skips what is already there. Needs ../shared/data beside the
+# implementations, then builds the web bundle and drives it end to end in
+# headless Chromium. Installs what it needs (a Python venv with pinned
+# packages, the WASM target and wasm-bindgen CLI, Debian's chromium, npm's
+# playwright-core) and skips what is already there. Needs ../shared/data beside the
 # repository.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -32,5 +34,17 @@ cargo test --workspace --locked
 step "python cross-checks"
 cargo build --locked -p mapwright
 MAPWRIGHT_BIN="$root/target/debug/mapwright" .venv/bin/python -m pytest -q tests/python
+
+step "web bundle"
+bash scripts/build_web.sh
+
+step "browser end-to-end (headless Chromium)"
+if ! command -v chromium >/dev/null; then
+  apt-get install -y chromium >/dev/null || { apt-get update >/dev/null && apt-get install -y chromium >/dev/null; }
+fi
+if [ ! -d tests/browser/node_modules/playwright-core ]; then
+  (cd tests/browser && npm ci --no-audit --no-fund)
+fi
+MAPWRIGHT_BIN="$root/target/debug/mapwright" node tests/browser/e2e.mjs
 
 step "done"

@@ -89,7 +89,10 @@ pub struct AdaptiveConfig {
     /// estimate is noisy: in the simulator it helps against a drifting gyro
     /// bias but costs accuracy when the model is right.
     pub process_forgetting: f64,
-    /// Probability of the χ² gate on the NIS; `None` turns gating off.
+    /// Probability of the χ² gate on the NIS; `None` turns gating off. At
+    /// 0.9999 a consistent filter gates one update in 10⁴; at 0.95 it gated
+    /// a third of the CARMEN odometry in SLAM (its filter is not consistent
+    /// there) and lost the map.
     pub gate_probability: Option<f64>,
     /// Lower clamp of an adapted noise variance, × its configured value.
     pub min_scale: f64,
@@ -102,7 +105,7 @@ impl Default for AdaptiveConfig {
         Self {
             forgetting: 0.03,
             process_forgetting: 0.0,
-            gate_probability: Some(0.95),
+            gate_probability: Some(0.9999),
             min_scale: 0.1,
             max_scale: 100.0,
         }

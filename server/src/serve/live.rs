@@ -30,6 +30,8 @@ pub struct LiveMap {
     /// The last optimisation: node and submap global poses.
     optimized_nodes: Vec<(i64, Rigid2)>,
     optimized_submaps: Vec<Rigid2>,
+    /// The final optimisation has been applied (the run is over).
+    final_graph: bool,
     /// Loop closures: (node, submap, score).
     loop_closures: Vec<(u32, u32, f32)>,
 }
@@ -121,9 +123,15 @@ impl LiveMap {
                 node: Some(n),
                 ..
             } if *n == self.local_nodes.len() => self.local_nodes.push((*time_ns, *local_pose)),
-            Event::GraphOptimized { nodes, submaps, .. } => {
+            Event::GraphOptimized {
+                nodes,
+                submaps,
+                is_final,
+                ..
+            } => {
                 self.optimized_nodes.clone_from(nodes);
                 self.optimized_submaps.clone_from(submaps);
+                self.final_graph |= *is_final;
             }
             Event::LoopClosure {
                 node,
@@ -249,7 +257,7 @@ impl LiveMap {
             .keys()
             .filter_map(|&id| self.tile(id).map(Item::Tile))
             .collect();
-        out.push(self.graph_item(false));
+        out.push(self.graph_item(self.final_graph));
         out.extend(self.loop_closures.iter().map(|&(node, submap, score)| {
             Item::frame(&Frame::LoopClosure {
                 node,

@@ -45,6 +45,9 @@ pub struct Args {
     /// directory has no sessions (the bundled sample, for a first look).
     #[arg(long)]
     pub sample: Option<PathBuf>,
+    /// The built web app (`index.html` and `pkg/`), served at `/`.
+    #[arg(long, env = "MAPWRIGHT_WEB", default_value = "web/dist")]
+    pub web: PathBuf,
 }
 
 /// What every handler shares.
@@ -62,10 +65,10 @@ pub struct App {
     pub max_upload_bytes: u64,
 }
 
-/// The router, for the server and for tests.
-pub fn router(app: Arc<App>) -> Router {
-    Router::new()
-        .route("/", get(index))
+/// The router, for the server and for tests: the API, and the web app
+/// from `web` (a placeholder page if it has not been built).
+pub fn router(app: Arc<App>, web: &std::path::Path) -> Router {
+    let routes = Router::new()
         .route("/api/sessions", post(api::create).get(api::list))
         .route("/api/sessions/{id}", get(api::get).delete(api::delete))
         .route("/api/sessions/{id}/log", put(api::upload))
@@ -76,7 +79,12 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/api/sessions/{id}/submaps/{file}", get(api::submap_png))
         .route("/api/openapi.json", get(openapi))
         .route("/api/sessions/{id}/{file}", get(api::download))
-        .with_state(app)
+        .with_state(app);
+    if web.join("index.html").is_file() {
+        routes.fallback_service(tower_http::services::ServeDir::new(web))
+    } else {
+        routes.route("/", get(index))
+    }
 }
 
 async fn openapi() -> impl axum::response::IntoResponse {
@@ -87,7 +95,8 @@ async fn openapi() -> impl axum::response::IntoResponse {
 }
 
 async fn index() -> &'static str {
-    "Mapwright server. The web app is not built into this server yet; the REST API is at /api/sessions.\n"
+    "Mapwright server. The web app is not built (scripts/build_web.sh builds it into web/dist, \
+     or pass --web DIR); the REST API is at /api/sessions.\n"
 }
 
 /// Runs `serve` until Ctrl-C.
@@ -122,7 +131,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .with_context(|| format!("cannot listen on {}", args.addr))?;
         let addr = listener.local_addr()?;
         println!("Mapwright is serving on http://{addr}/");
-        axum::serve(listener, router(app))
+        if !args.web.join("index.html").is_file() {
+            eprintln!(
+                "no web app at {} (scripts/build_web.sh builds it): serving the API only",
+                args.web.display()
+            );
+        }
+        axum::serve(listener, router(app, &args.web))
             .with_graceful_shutdown(async {
                 let _ = tokio::signal::ctrl_c().await;
             })

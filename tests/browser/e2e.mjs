@@ -1,0 +1,136 @@
+// End to end in headless Chromium: open the page, upload the sample log
+// through the app's upload button (the page's file input), wait for the run
+// to finish, check the map shows occupied cells and the test hook's state,
+// open the diagnostics, download the PGM and parse it, and open the session
+// again by its shared URL. Screenshots go to $MAPWRIGHT_ARTIFACTS
+// (default out/browser).
+import assert from 'node:assert/strict';
+import { mkdirSync } from 'node:fs';
+import { join } from 'node:path';
+import { center, countDarkPixels, launch, root, startServer, state, waitForState } from './lib.mjs';
+
+const artifacts = process.env.MAPWRIGHT_ARTIFACTS || join(root, 'out/browser');
+mkdirSync(artifacts, { recursive: true });
+const sample = join(root, 'assets/sample/aces-first-300s.clf.gz');
+
+/// Clicks an egui button that opens a file chooser. egui acts on a click in
+/// its next frame, so the pointer hovers first and a missed click (a frame
+/// that had not laid the button out yet) is retried.
+async function clickForFileChooser(page, at) {
+  for (let attempt = 0; attempt < 5; attempt++) {
+    const chooser = page.waitForEvent('filechooser', { timeout: 3000 }).catch(() => null);
+    await page.mouse.move(at.x, at.y);
+    await page.waitForTimeout(200);
+    await page.mouse.down();
+    await page.waitForTimeout(50);
+    await page.mouse.up();
+    const c = await chooser;
+    if (c) return c;
+  }
+  throw new Error('the upload button never opened a file chooser');
+}
+
+/// A binary PGM (P5, 8 bit): header tokens with `#` comments, then cells.
+function parsePgm(bytes) {
+  const tokens = [];
+  let i = 0;
+  while (tokens.length < 4) {
+    while (/\s/.test(String.fromCharCode(bytes[i]))) i++;
+    if (bytes[i] === 0x23) { while (bytes[i] !== 0x0a) i++; continue; }
+    let t = '';
+    while (!/\s/.test(String.fromCharCode(bytes[i]))) t += String.fromCharCode(bytes[i++]);
+    tokens.push(t);
+  }
+  assert.equal(tokens[0], 'P5', 'a binary PGM');
+  assert.equal(tokens[3], '255');
+  const [width, height] = [Number(tokens[1]), Number(tokens[2])];
+  const cells = bytes.subarray(i + 1);
+  assert.equal(cells.length, width * height, 'PGM size');
+  return { width, height, cells };
+}
+
+const server = await startServer();
+const browser = await launch();
+const errors = [];
+try {
+  const page = await browser.newPage({ viewport: { width: 1280, height: 800 } });
+  page.on('console', (m) => { if (m.type() === 'error') errors.push(m.text()); });
+  page.on('pageerror', (e) => errors.push(String(e)));
+
+  const loadStart = Date.now();
+  await page.goto(`${server.url}/`);
+  let s = await waitForState(page, (s) => Array.isArray(s.sessions) && s.rects.upload[2] > 0, 'the app to start', 30000);
+  console.log(`app running ${Date.now() - loadStart} ms after navigation; ${s.sessions.length} sessions`);
+  assert.equal(s.selected, null);
+
+  // Upload through the app's button, which opens the page's file input.
+  await (await clickForFileChooser(page, center(s.rects.upload))).setFiles(sample);
+  s = await waitForState(page, (s) => s.upload && (s.upload.id || s.upload.error), 'the upload', 60000);
+  assert.equal(s.upload.error, null, `upload failed: ${s.upload.error}`);
+  const id = s.upload.id;
+  assert.match(id, /^[0-9a-f]{16}$/);
+  console.log(`uploaded ${s.upload.total} bytes into session ${id}`);
+
+  // The upload opens its session; the address bar follows.
+  s = await waitForState(page, (s) => s.selected === id, 'the new session to be selected', 10000);
+  assert.ok(page.url().includes(`session=${id}`), page.url());
+  s = await waitForState(
+    page,
+    (s) => s.session_state === 'finished' && s.snapshot_done && s.final_graph && s.submaps_drawn > 0,
+    'the run to finish and its final map to arrive',
+    240000,
+  );
+  assert.ok(s.sessions.some((x) => x.id === id), 'the session is listed');
+  assert.ok(s.nodes_drawn > 100, `nodes drawn: ${s.nodes_drawn}`);
+  assert.ok(s.loop_closures > 0, `loop closures: ${s.loop_closures}`);
+  console.log(`finished: ${s.nodes_drawn} nodes, ${s.submaps_drawn} submaps, ${s.loop_closures} loop closures`);
+  // Frame time while repainting continuously (the app otherwise sleeps).
+  await page.evaluate(() => { window.mapwright_continuous = true; });
+  await page.waitForTimeout(3000);
+  s = await state(page);
+  await page.evaluate(() => { window.mapwright_continuous = false; });
+  assert.ok(s.frame_ms > 0, `frame time: ${s.frame_ms}`);
+  console.log(`frame time ${s.frame_ms.toFixed(1)} ms (${(1000 / s.frame_ms).toFixed(0)} fps) on SwiftShader, UI ${s.ui_ms.toFixed(1)} ms of it`);
+
+  // Occupied cells are dark on the map; the empty map is mid grey.
+  await page.waitForTimeout(500);
+  const shot = await page.screenshot({ path: join(artifacts, 'map.png') });
+  // Leave out the scale bar in the lower-left corner.
+  const [mx, my, mw, mh] = s.rects.map;
+  const dark = await countDarkPixels(page, shot, [mx, my, mw, mh - 48], 100);
+  console.log(`dark (occupied) pixels in the map: ${dark}`);
+  // An empty map has none: only walls (p ≥ 0.6) are this dark.
+  assert.ok(dark > 500, `the map shows too few occupied cells: ${dark}`);
+
+  // Diagnostics.
+  const d = center(s.rects.diagnostics_button);
+  await page.mouse.click(d.x, d.y);
+  s = await waitForState(page, (s) => s.diagnostics_open && s.rects.diagnostics, 'the diagnostics window', 10000);
+  const [, , w, h] = s.rects.diagnostics;
+  assert.ok(w > 200 && h > 200, `diagnostics window ${w}×${h}`);
+  await page.screenshot({ path: join(artifacts, 'diagnostics.png') });
+
+  // Download the PGM (what the PGM button links to) and parse it.
+  const pgm = Buffer.from(await (await fetch(`${server.url}/api/sessions/${id}/map.pgm`)).arrayBuffer());
+  const { width, height, cells } = parsePgm(pgm);
+  const occupied = cells.filter((v) => v < 50).length;
+  console.log(`PGM ${width}×${height}, ${occupied} occupied cells`);
+  assert.ok(occupied > 1000);
+
+  // A shared link opens the session directly.
+  const shared = await browser.newPage({ viewport: { width: 1024, height: 700 } });
+  shared.on('pageerror', (e) => errors.push(String(e)));
+  await shared.goto(`${server.url}/?session=${id}`);
+  s = await waitForState(shared, (s) => s.selected === id && s.snapshot_done && s.final_graph && s.submaps_drawn > 0 && s.nodes_drawn > 100, 'the shared link', 30000);
+  await shared.screenshot({ path: join(artifacts, 'shared-link.png') });
+
+  // Delete through the API: the page drops the selection.
+  await fetch(`${server.url}/api/sessions/${id}`, { method: 'DELETE' });
+  s = await waitForState(shared, (s) => s.selected === null && !s.sessions.some((x) => x.id === id), 'the deletion', 10000);
+
+  assert.deepEqual(errors, [], 'console errors');
+  console.log(`browser e2e passed; screenshots in ${artifacts}`);
+} finally {
+  await browser.close();
+  server.stop();
+}

@@ -1,0 +1,481 @@
+//! The app: the session list, the map of the selected session, the
+//! timeline, the diagnostics plots and the downloads. Talks to the server
+//! through a [`Backend`], so the UI runs natively in tests.
+
+use egui::{Color32, Rect};
+use egui_plot::{HLine, Legend, Line, Plot, PlotPoints};
+
+use crate::map_view::{Drawn, MapView};
+use crate::model::{LiveMap, SessionRow};
+
+/// What the server sent.
+#[derive(Debug)]
+pub enum Incoming {
+    /// The session list.
+    Sessions(Vec<SessionRow>),
+    /// A live-view frame of the selected session.
+    Frame(Vec<u8>),
+    /// A request failed.
+    Error(String),
+}
+
+/// An upload in progress or done.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct UploadStatus {
+    /// File name.
+    pub name: String,
+    /// Bytes sent.
+    pub sent: f64,
+    /// Bytes in the file.
+    pub total: f64,
+    /// Why it failed.
+    pub error: Option<String>,
+    /// The session it created, once the upload is complete.
+    pub id: Option<String>,
+}
+
+/// The app's link to the server and the page.
+pub trait Backend {
+    /// Asks for the session list.
+    fn fetch_sessions(&mut self);
+    /// Opens the live view of a session (closing any other).
+    fn open_live(&mut self, id: &str);
+    /// Opens the file picker; the chosen log is uploaded into a new session.
+    fn pick_and_upload(&mut self, mode: &str);
+    /// Deletes a session.
+    fn delete(&mut self, id: &str);
+    /// Reruns a session from its stored log.
+    fn rerun(&mut self, id: &str);
+    /// What arrived since the last call.
+    fn poll(&mut self) -> Vec<Incoming>;
+    /// The last upload.
+    fn upload(&self) -> Option<UploadStatus>;
+    /// Mirrors the selection in the address bar (`?session=<id>`).
+    fn set_location(&mut self, session: Option<&str>);
+    /// Seconds on a monotonic clock.
+    fn now_s(&self) -> f64;
+    /// Repaint every frame (benchmarks), not only when something changed.
+    fn continuous(&self) -> bool;
+    /// Publishes the app state for the test hook.
+    fn publish_state(&mut self, json: String);
+}
+
+/// Widget rectangles, for the test hook (egui points = CSS pixels).
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+struct Rects {
+    sessions: [f32; 4],
+    map: [f32; 4],
+    upload: [f32; 4],
+    diagnostics_button: [f32; 4],
+    diagnostics: Option<[f32; 4]>,
+}
+
+fn rect4(r: Rect) -> [f32; 4] {
+    [r.min.x, r.min.y, r.width(), r.height()]
+}
+
+/// The Mapwright web app.
+pub struct App {
+    backend: Box<dyn Backend>,
+    sessions: Vec<SessionRow>,
+    selected: Option<String>,
+    live: LiveMap,
+    view: MapView,
+    mode: String,
+    show_diagnostics: bool,
+    last_poll_s: f64,
+    last_frame_s: f64,
+    frame_ms: f64,
+    /// Time spent building the UI (the rest of a frame is tessellation and
+    /// rendering), ms.
+    ui_ms: f64,
+    error: Option<String>,
+    drawn: Drawn,
+    rects: Rects,
+    playing: bool,
+    opened_upload: Option<String>,
+}
+
+impl App {
+    /// An app that opens `session` (from the URL) once it is listed.
+    pub fn new(backend: Box<dyn Backend>, session: Option<String>) -> Self {
+        let mut app = Self {
+            backend,
+            sessions: Vec::new(),
+            selected: None,
+            live: LiveMap::default(),
+            view: MapView::default(),
+            mode: "baseline".into(),
+            show_diagnostics: false,
+            last_poll_s: f64::NEG_INFINITY,
+            last_frame_s: 0.0,
+            frame_ms: 0.0,
+            ui_ms: 0.0,
+            error: None,
+            drawn: Drawn::default(),
+            rects: Rects::default(),
+            playing: false,
+            opened_upload: None,
+        };
+        if let Some(id) = session {
+            app.select(id);
+        }
+        app
+    }
+
+    fn select(&mut self, id: String) {
+        if self.selected.as_deref() == Some(id.as_str()) {
+            return;
+        }
+        self.backend.open_live(&id);
+        self.backend.set_location(Some(&id));
+        self.live = LiveMap::default();
+        self.view.reset();
+        self.selected = Some(id);
+    }
+
+    fn receive(&mut self) {
+        for msg in self.backend.poll() {
+            match msg {
+                Incoming::Sessions(rows) => {
+                    // A session the list no longer has was deleted.
+                    if let Some(id) = &self.selected
+                        && !rows.iter().any(|r| &r.id == id)
+                    {
+                        self.selected = None;
+                        self.live = LiveMap::default();
+                        self.backend.set_location(None);
+                    }
+                    self.sessions = rows;
+                }
+                Incoming::Frame(bytes) => self.live.apply_bytes(&bytes),
+                Incoming::Error(e) => self.error = Some(e),
+            }
+        }
+    }
+
+    /// The state the test hook returns, as JSON.
+    pub fn state_json(&self) -> String {
+        serde_json::json!({
+            "sessions": self.sessions.iter().map(|s| serde_json::json!({
+                "id": s.id, "name": s.name, "state": s.state, "mode": s.mode,
+            })).collect::<Vec<_>>(),
+            "selected": self.selected,
+            "session_state": self.live.session.as_ref().map(|s| s.state.clone()),
+            "nodes_drawn": self.drawn.nodes,
+            "submaps_drawn": self.drawn.submaps,
+            "loop_closures": self.live.loop_closures.len(),
+            "snapshot_done": self.live.snapshot_done,
+            "final_graph": self.live.final_graph,
+            "filter_points": self.live.filter.len(),
+            "frame_ms": self.frame_ms,
+            "ui_ms": self.ui_ms,
+            "diagnostics_open": self.show_diagnostics,
+            "upload": self.backend.upload(),
+            "error": self.error,
+            "rects": self.rects,
+        })
+        .to_string()
+    }
+
+    /// One frame of the UI.
+    pub fn ui(&mut self, ui: &mut egui::Ui) {
+        let now = self.backend.now_s();
+        // Frame time: the interval between back-to-back frames (an idle
+        // app waits up to a second between frames, which says nothing).
+        let interval_ms = (now - self.last_frame_s) * 1e3;
+        if interval_ms < 900.0 {
+            self.frame_ms = if self.frame_ms == 0.0 {
+                interval_ms
+            } else {
+                0.9 * self.frame_ms + 0.1 * interval_ms
+            };
+        }
+        self.last_frame_s = now;
+        if now - self.last_poll_s > 1.0 {
+            self.backend.fetch_sessions();
+            self.last_poll_s = now;
+        }
+        self.receive();
+        // A finished upload opens its session, once.
+        if let Some(id) = self.backend.upload().and_then(|u| u.id)
+            && self.opened_upload.as_deref() != Some(id.as_str())
+        {
+            self.opened_upload = Some(id.clone());
+            self.select(id);
+        }
+        self.top_bar(ui);
+        egui::Panel::left("sessions")
+            .min_size(260.0)
+            .show(ui, |ui| {
+                self.rects.sessions = rect4(ui.max_rect());
+                self.session_list(ui);
+            });
+        if self.selected.is_some() {
+            egui::Panel::bottom("timeline").show(ui, |ui| self.timeline(ui));
+        }
+        egui::CentralPanel::default().show(ui, |ui| {
+            if self.selected.is_none() {
+                ui.centered_and_justified(|ui| {
+                    ui.label("Select a session, or upload a log (ROS 2 MCAP, ROS 1 bag, CARMEN).");
+                });
+                self.drawn = Drawn::default();
+                return;
+            }
+            let (rect, drawn) = self.view.show(ui, &self.live);
+            self.rects.map = rect4(rect);
+            self.drawn = drawn;
+        });
+        self.rects.diagnostics = None;
+        if self.show_diagnostics {
+            let mut open = true;
+            let r = egui::Window::new("Diagnostics")
+                .open(&mut open)
+                .default_size([520.0, 460.0])
+                .show(ui.ctx(), |ui| self.diagnostics(ui));
+            self.rects.diagnostics = r.map(|r| rect4(r.response.rect));
+            self.show_diagnostics = open;
+        }
+        self.ui_ms = 0.9 * self.ui_ms + 0.1 * (self.backend.now_s() - now) * 1e3;
+        let json = self.state_json();
+        self.backend.publish_state(json);
+        let running = self
+            .sessions
+            .iter()
+            .any(|s| matches!(s.state.as_str(), "running" | "queued"));
+        let uploading = self
+            .backend
+            .upload()
+            .is_some_and(|u| u.id.is_none() && u.error.is_none());
+        if self.backend.continuous() {
+            ui.ctx().request_repaint();
+        } else {
+            let delay = if running || uploading || self.playing {
+                0.1
+            } else {
+                1.0
+            };
+            ui.ctx()
+                .request_repaint_after(std::time::Duration::from_secs_f64(delay));
+        }
+    }
+
+    fn top_bar(&mut self, ui: &mut egui::Ui) {
+        egui::Panel::top("top").show(ui, |ui| {
+            ui.horizontal(|ui| {
+                ui.heading("Mapwright");
+                ui.separator();
+                egui::ComboBox::from_id_salt("mode")
+                    .selected_text(self.mode.clone())
+                    .show_ui(ui, |ui| {
+                        for m in ["baseline", "improved"] {
+                            ui.selectable_value(&mut self.mode, m.to_string(), m);
+                        }
+                    });
+                let upload = ui.button("Upload log…");
+                self.rects.upload = rect4(upload.rect);
+                if upload.clicked() {
+                    self.backend.pick_and_upload(&self.mode);
+                }
+                if let Some(u) = self.backend.upload() {
+                    match &u.error {
+                        Some(e) => {
+                            ui.colored_label(Color32::RED, format!("{}: {e}", u.name));
+                        }
+                        None => {
+                            let f = if u.total > 0.0 {
+                                (u.sent / u.total) as f32
+                            } else {
+                                0.0
+                            };
+                            ui.add(egui::ProgressBar::new(f).desired_width(160.0).text(format!(
+                                "{} {:.0}%",
+                                u.name,
+                                100.0 * f
+                            )));
+                        }
+                    }
+                }
+                ui.separator();
+                let d = ui.toggle_value(&mut self.show_diagnostics, "Diagnostics");
+                self.rects.diagnostics_button = rect4(d.rect);
+                if let Some(e) = &self.error {
+                    ui.colored_label(Color32::RED, e);
+                }
+            });
+        });
+    }
+
+    fn session_list(&mut self, ui: &mut egui::Ui) {
+        ui.heading("Sessions");
+        let mut clicked = None;
+        let (mut delete, mut rerun) = (None, None);
+        egui::ScrollArea::vertical().show(ui, |ui| {
+            for s in &self.sessions {
+                let selected = self.selected.as_deref() == Some(s.id.as_str());
+                ui.group(|ui| {
+                    if ui
+                        .selectable_label(selected, format!("{} ({})", s.name, s.mode))
+                        .clicked()
+                    {
+                        clicked = Some(s.id.clone());
+                    }
+                    let p = s.progress.clone().unwrap_or_default();
+                    ui.label(format!(
+                        "{} · {} nodes · {} loop closures · {:.1}× real time",
+                        s.state, p.nodes, p.loop_closures, p.realtime_factor
+                    ));
+                    if s.state == "running" || s.state == "queued" {
+                        let f = p.percent.unwrap_or(0.0) / 100.0;
+                        ui.add(egui::ProgressBar::new(f as f32).show_percentage());
+                    }
+                    if let Some(e) = &s.error {
+                        ui.colored_label(Color32::RED, e);
+                    }
+                    ui.horizontal(|ui| {
+                        if ui.small_button("rerun").clicked() {
+                            rerun = Some(s.id.clone());
+                        }
+                        if ui.small_button("delete").clicked() {
+                            delete = Some(s.id.clone());
+                        }
+                    });
+                });
+            }
+        });
+        if let Some(id) = clicked {
+            self.select(id);
+        }
+        if let Some(id) = rerun {
+            self.backend.rerun(&id);
+        }
+        if let Some(id) = delete {
+            self.backend.delete(&id);
+        }
+    }
+
+    fn timeline(&mut self, ui: &mut egui::Ui) {
+        let n = self.live.nodes.len();
+        ui.horizontal(|ui| {
+            let label = if self.playing { "⏸" } else { "▶" };
+            if ui.button(label).clicked() {
+                self.playing = !self.playing;
+                if self.playing && self.view.until_node.is_none_or(|k| k >= n) {
+                    self.view.until_node = Some(0);
+                }
+            }
+            let mut k = self.view.until_node.unwrap_or(n).min(n);
+            let slider = ui.add(
+                egui::Slider::new(&mut k, 0..=n.max(1))
+                    .text("node")
+                    .clamping(egui::SliderClamping::Always),
+            );
+            if slider.changed() {
+                self.view.until_node = (k < n).then_some(k);
+                self.playing = false;
+            }
+            if self.playing {
+                let next = self.view.until_node.unwrap_or(0) + (n / 300).max(1);
+                self.view.until_node = (next < n).then_some(next);
+                self.playing = next < n;
+            }
+            if let Some(t) = self.live.nodes.get(k.saturating_sub(1)).map(|(t, _)| *t)
+                && let Some(first) = self.live.nodes.first().map(|(t, _)| *t)
+            {
+                ui.label(format!("t = {:.1} s", (t - first) as f64 * 1e-9));
+            }
+            ui.separator();
+            let layers = &mut self.view.layers;
+            ui.checkbox(&mut layers.submaps, "submaps");
+            ui.checkbox(&mut layers.trajectory, "trajectory");
+            ui.checkbox(&mut layers.nodes, "nodes");
+            ui.checkbox(&mut layers.loop_closures, "loop closures");
+            ui.checkbox(&mut self.view.follow, "follow robot");
+            if ui.button("fit").clicked() {
+                self.view.auto_fit = true;
+            }
+            ui.separator();
+            if let Some(id) = &self.selected {
+                for (label, file) in [
+                    ("PGM", "map.pgm"),
+                    ("YAML", "map.yaml"),
+                    ("PNG", "map.png"),
+                    ("TUM", "trajectory.tum"),
+                ] {
+                    ui.hyperlink_to(label, format!("/api/sessions/{id}/{file}"));
+                }
+            }
+        });
+    }
+
+    fn diagnostics(&mut self, ui: &mut egui::Ui) {
+        let filter = &self.live.filter;
+        if filter.is_empty() {
+            ui.label(
+                "No filter updates: this run's motion model is the extrapolator (baseline mode).",
+            );
+        } else {
+            ui.label("AUKF normalised innovation squared (odometry) and its χ² bound");
+            let nis: Vec<[f64; 2]> = filter
+                .iter()
+                .filter(|f| f.odometry)
+                .map(|f| [f.t, f.nis])
+                .collect();
+            let bound = filter.iter().find_map(|f| f.bound);
+            Plot::new("nis")
+                .height(120.0)
+                .legend(Legend::default())
+                .show(ui, |p| {
+                    p.line(Line::new("NIS", PlotPoints::from(nis)));
+                    if let Some(b) = bound {
+                        p.hline(HLine::new("χ² bound", b));
+                    }
+                });
+            ui.label("Adapted noise: R (odometry v) and Q (v)");
+            let r: Vec<[f64; 2]> = filter
+                .iter()
+                .filter(|f| f.odometry)
+                .map(|f| [f.t, f.r0])
+                .collect();
+            let q: Vec<[f64; 2]> = filter.iter().map(|f| [f.t, f.q_v]).collect();
+            Plot::new("noise")
+                .height(100.0)
+                .legend(Legend::default())
+                .show(ui, |p| {
+                    p.line(Line::new("R v", PlotPoints::from(r)));
+                    p.line(Line::new("Q v", PlotPoints::from(q)));
+                });
+        }
+        ui.label("Points per scan through each filter");
+        let scans = &self.live.scans;
+        let series = |f: fn(&crate::model::ScanPoint) -> f64| -> Vec<[f64; 2]> {
+            scans.iter().map(|s| [s.t, f(s)]).collect()
+        };
+        Plot::new("points")
+            .height(120.0)
+            .legend(Legend::default())
+            .show(ui, |p| {
+                p.line(Line::new(
+                    "range filter",
+                    PlotPoints::from(series(|s| f64::from(s.points_in))),
+                ));
+                p.line(Line::new(
+                    "voxel",
+                    PlotPoints::from(series(|s| f64::from(s.points_voxel))),
+                ));
+                p.line(Line::new(
+                    "matched",
+                    PlotPoints::from(series(|s| f64::from(s.points))),
+                ));
+            });
+        ui.label("Scan-matching score");
+        Plot::new("score").height(100.0).show(ui, |p| {
+            p.line(Line::new("score", PlotPoints::from(series(|s| s.score))));
+        });
+        if let Some((_, log_s, scans, rtf)) = self.live.progress {
+            ui.label(format!(
+                "{scans} scans, {log_s:.0} s of log, {rtf:.1}× real time"
+            ));
+        }
+    }
+}

@@ -1,0 +1,298 @@
+//! The map: submaps as textures placed at their optimised poses, the
+//! trajectory, loop closures and the robot; pan, zoom and rotate.
+
+use std::collections::HashMap;
+
+use egui::{Color32, Mesh, Pos2, Rect, Sense, Shape, Stroke, TextureHandle, TextureOptions, Vec2};
+
+use crate::model::{LiveMap, Submap, submap_corners, to_world};
+
+/// Which layers are drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Layers {
+    /// Submap grids.
+    pub submaps: bool,
+    /// The trajectory line.
+    pub trajectory: bool,
+    /// A dot per node.
+    pub nodes: bool,
+    /// Loop-closure constraints.
+    pub loop_closures: bool,
+}
+
+impl Default for Layers {
+    fn default() -> Self {
+        Self {
+            submaps: true,
+            trajectory: true,
+            nodes: false,
+            loop_closures: true,
+        }
+    }
+}
+
+/// What one frame drew (for the test hook).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct Drawn {
+    /// Submaps drawn.
+    pub submaps: usize,
+    /// Trajectory nodes drawn.
+    pub nodes: usize,
+}
+
+/// Pan, zoom and rotation, and the submap textures.
+pub struct MapView {
+    /// World point at the centre of the view, metres.
+    center: [f64; 2],
+    /// Screen points per metre.
+    scale: f64,
+    /// View rotation, rad (counter-clockwise).
+    rotation: f64,
+    /// Fit the map to the view until the user moves it.
+    pub auto_fit: bool,
+    /// Keep the robot centred.
+    pub follow: bool,
+    /// Layers shown.
+    pub layers: Layers,
+    textures: HashMap<u32, (u64, TextureHandle)>,
+    /// Show nodes up to this index only (the timeline), all if `None`.
+    pub until_node: Option<usize>,
+}
+
+impl Default for MapView {
+    fn default() -> Self {
+        Self {
+            center: [0.0, 0.0],
+            scale: 20.0,
+            rotation: 0.0,
+            auto_fit: true,
+            follow: false,
+            layers: Layers::default(),
+            textures: HashMap::new(),
+            until_node: None,
+        }
+    }
+}
+
+/// Cells stay crisp when zoomed in; zoomed out, neighbours blend so thin
+/// walls do not vanish between sampled texels.
+const TEXTURE: TextureOptions = TextureOptions {
+    magnification: egui::TextureFilter::Nearest,
+    minification: egui::TextureFilter::Linear,
+    ..TextureOptions::NEAREST
+};
+
+/// A submap's cells as an image: unknown transparent, else grey by
+/// probability (occupied dark).
+fn image(s: &Submap) -> egui::ColorImage {
+    let pixels = s
+        .cells
+        .iter()
+        .map(|&v| {
+            if v == 0 {
+                Color32::TRANSPARENT
+            } else {
+                let p = f32::from(v - 1) / 254.0;
+                Color32::from_gray((255.0 * (1.0 - p)).round() as u8)
+            }
+        })
+        .collect();
+    egui::ColorImage::new([s.tile.width as usize, s.tile.height as usize], pixels)
+}
+
+impl MapView {
+    /// Forgets the textures and the view (another session was opened).
+    pub fn reset(&mut self) {
+        *self = Self {
+            layers: self.layers,
+            ..Self::default()
+        };
+    }
+
+    fn to_screen(&self, rect: Rect, p: [f64; 2]) -> Pos2 {
+        let (dx, dy) = (p[0] - self.center[0], p[1] - self.center[1]);
+        let (s, c) = self.rotation.sin_cos();
+        let (rx, ry) = (c * dx - s * dy, s * dx + c * dy);
+        let center = rect.center();
+        Pos2::new(
+            center.x + (rx * self.scale) as f32,
+            center.y - (ry * self.scale) as f32,
+        )
+    }
+
+    /// Screen displacement to world displacement.
+    fn to_world_delta(&self, d: Vec2) -> [f64; 2] {
+        let (x, y) = (f64::from(d.x) / self.scale, -f64::from(d.y) / self.scale);
+        let (s, c) = self.rotation.sin_cos();
+        [c * x + s * y, -s * x + c * y]
+    }
+
+    fn fit(&mut self, map: &LiveMap, rect: Rect) {
+        if let Some((lo, hi)) = map.bounds() {
+            self.center = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0];
+            let span_x = (hi[0] - lo[0]).max(1.0);
+            let span_y = (hi[1] - lo[1]).max(1.0);
+            self.scale =
+                (f64::from(rect.width()) / span_x).min(f64::from(rect.height()) / span_y) * 0.9;
+        }
+    }
+
+    fn interact(&mut self, ui: &egui::Ui, response: &egui::Response) {
+        if response.dragged() {
+            let d = self.to_world_delta(response.drag_delta());
+            if ui.input(|i| i.modifiers.shift) {
+                self.rotation += f64::from(response.drag_delta().x) * 0.01;
+            } else {
+                self.center = [self.center[0] - d[0], self.center[1] - d[1]];
+            }
+            self.auto_fit = false;
+        }
+        if response.hovered() {
+            let (scroll, zoom, touch) =
+                ui.input(|i| (i.smooth_scroll_delta.y, i.zoom_delta(), i.multi_touch()));
+            let factor = f64::from(zoom) * (f64::from(scroll) * 0.002).exp();
+            if (factor - 1.0).abs() > 1e-6 {
+                self.scale = (self.scale * factor).clamp(0.05, 5000.0);
+                self.auto_fit = false;
+            }
+            if let Some(t) = touch {
+                self.rotation += f64::from(t.rotation_delta);
+            }
+        }
+        if response.double_clicked() {
+            self.auto_fit = true;
+            self.rotation = 0.0;
+        }
+    }
+
+    /// Draws the map into the available space; returns what was drawn.
+    pub fn show(&mut self, ui: &mut egui::Ui, map: &LiveMap) -> (Rect, Drawn) {
+        let (rect, response) = ui.allocate_exact_size(ui.available_size(), Sense::click_and_drag());
+        self.interact(ui, &response);
+        if self.auto_fit {
+            self.fit(map, rect);
+        }
+        let nodes = match self.until_node {
+            Some(n) => &map.nodes[..n.min(map.nodes.len())],
+            None => &map.nodes[..],
+        };
+        if self.follow
+            && let Some((_, p)) = nodes.last()
+        {
+            self.center = [p.x, p.y];
+        }
+        let painter = ui.painter_at(rect);
+        painter.rect_filled(rect, 0.0, Color32::from_gray(128));
+        let mut drawn = Drawn::default();
+        if self.layers.submaps {
+            for s in map.submaps.values() {
+                let texture = self.texture(ui.ctx(), s);
+                let corners = submap_corners(&s.tile).map(|c| self.to_screen(rect, c));
+                let mut mesh = Mesh::with_texture(texture);
+                // Cell row 0 is the grid's bottom row and the image's first.
+                let uvs = [
+                    Pos2::new(0.0, 0.0),
+                    Pos2::new(1.0, 0.0),
+                    Pos2::new(1.0, 1.0),
+                    Pos2::new(0.0, 1.0),
+                ];
+                for (p, uv) in corners.iter().zip(uvs) {
+                    mesh.vertices.push(egui::epaint::Vertex {
+                        pos: *p,
+                        uv,
+                        color: Color32::WHITE,
+                    });
+                }
+                mesh.add_triangle(0, 1, 2);
+                mesh.add_triangle(0, 2, 3);
+                painter.add(Shape::mesh(mesh));
+                drawn.submaps += 1;
+            }
+        }
+        let points: Vec<Pos2> = nodes
+            .iter()
+            .map(|(_, p)| self.to_screen(rect, [p.x, p.y]))
+            .collect();
+        if self.layers.loop_closures {
+            let stroke = Stroke::new(1.0, Color32::from_rgb(230, 160, 0));
+            for &(node, submap) in &map.loop_closures {
+                let (Some(a), Some(s)) = (points.get(node as usize), map.submaps.get(&submap))
+                else {
+                    continue;
+                };
+                let l = s.tile.local_pose;
+                let b = self.to_screen(rect, to_world(&s.tile, [l.x, l.y]));
+                painter.line_segment([*a, b], stroke);
+            }
+        }
+        if self.layers.trajectory && points.len() > 1 {
+            painter.add(Shape::line(
+                points.clone(),
+                Stroke::new(1.5, Color32::from_rgb(30, 110, 230)),
+            ));
+        }
+        if self.layers.nodes {
+            for p in &points {
+                painter.circle_filled(*p, 1.5, Color32::from_rgb(20, 60, 160));
+            }
+        }
+        drawn.nodes = points.len();
+        let robot = match self.until_node {
+            Some(_) => nodes.last().map(|(_, p)| *p),
+            None => map.current.or(nodes.last().map(|(_, p)| *p)),
+        };
+        if let Some(p) = robot {
+            let c = self.to_screen(rect, [p.x, p.y]);
+            let tip = self.to_screen(rect, [p.x + 0.5 * p.theta.cos(), p.y + 0.5 * p.theta.sin()]);
+            painter.circle_filled(c, 4.0, Color32::from_rgb(220, 40, 40));
+            painter.line_segment([c, tip], Stroke::new(2.0, Color32::from_rgb(220, 40, 40)));
+        }
+        self.scale_bar(&painter, rect);
+        (rect, drawn)
+    }
+
+    fn scale_bar(&self, painter: &egui::Painter, rect: Rect) {
+        // The largest 1-2-5 length under 120 points.
+        let max_m = 120.0 / self.scale;
+        let magnitude = 10f64.powf(max_m.log10().floor());
+        let length = [5.0, 2.0, 1.0]
+            .iter()
+            .map(|m| m * magnitude)
+            .find(|&l| l <= max_m)
+            .unwrap_or(magnitude);
+        let px = (length * self.scale) as f32;
+        let start = Pos2::new(rect.left() + 16.0, rect.bottom() - 16.0);
+        let stroke = Stroke::new(2.0, Color32::BLACK);
+        painter.line_segment([start, start + Vec2::new(px, 0.0)], stroke);
+        let label = if length >= 1.0 {
+            format!("{length} m")
+        } else {
+            format!("{} cm", length * 100.0)
+        };
+        painter.text(
+            start + Vec2::new(px / 2.0, -4.0),
+            egui::Align2::CENTER_BOTTOM,
+            label,
+            egui::FontId::proportional(12.0),
+            Color32::BLACK,
+        );
+    }
+
+    fn texture(&mut self, ctx: &egui::Context, s: &Submap) -> egui::TextureId {
+        let id = s.tile.id;
+        match self.textures.get_mut(&id) {
+            Some((version, handle)) if *version == s.version => handle.id(),
+            Some((version, handle)) => {
+                handle.set(image(s), TEXTURE);
+                *version = s.version;
+                handle.id()
+            }
+            None => {
+                let handle = ctx.load_texture(format!("submap-{id}"), image(s), TEXTURE);
+                let tid = handle.id();
+                self.textures.insert(id, (s.version, handle));
+                tid
+            }
+        }
+    }
+}

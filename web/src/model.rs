@@ -1,0 +1,421 @@
+//! What the app knows: the session list from the REST API, and one
+//! session's live map rebuilt from the live-view frames of
+//! `mapwright-protocol` (snapshot, then updates).
+
+use std::collections::BTreeMap;
+
+use mapwright_protocol::{self as protocol, Frame, Pose, Tile};
+
+/// `GET /api/sessions`.
+#[derive(Debug, Clone, Default, PartialEq, serde::Deserialize)]
+pub struct SessionList {
+    /// Newest first.
+    pub sessions: Vec<SessionRow>,
+}
+
+/// A session as `GET /api/sessions` lists it.
+#[derive(Debug, Clone, Default, PartialEq, serde::Deserialize)]
+pub struct SessionRow {
+    /// 16 hex digits.
+    pub id: String,
+    /// Name given at creation.
+    pub name: String,
+    /// `baseline` or `improved`.
+    pub mode: String,
+    /// `created`, `queued`, `running`, `finished`, `failed`, `interrupted`.
+    pub state: String,
+    /// The error of a failed run.
+    #[serde(default)]
+    pub error: Option<String>,
+    /// Where the run is.
+    #[serde(default)]
+    pub progress: Option<Progress>,
+}
+
+/// A session's progress.
+#[derive(Debug, Clone, Default, PartialEq, serde::Deserialize)]
+pub struct Progress {
+    /// Percent of the log consumed, when its size is known.
+    #[serde(default)]
+    pub percent: Option<f64>,
+    /// Log time reached, s.
+    #[serde(default)]
+    pub log_time_s: f64,
+    /// Scans processed.
+    #[serde(default)]
+    pub scans: u64,
+    /// Trajectory nodes.
+    #[serde(default)]
+    pub nodes: u64,
+    /// Loop closures.
+    #[serde(default)]
+    pub loop_closures: u64,
+    /// Log time over wall time.
+    #[serde(default)]
+    pub realtime_factor: f64,
+}
+
+/// One submap as last received: geometry, pose and decoded cells.
+#[derive(Debug, Clone)]
+pub struct Submap {
+    /// The tile's geometry and pose (cells left empty).
+    pub tile: Tile,
+    /// One byte per cell: 0 unknown, else 1 + 254 p.
+    pub cells: Vec<u8>,
+    /// Bumped whenever the cells change (the view re-uploads its texture).
+    pub version: u64,
+}
+
+/// One point of a diagnostics series.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FilterPoint {
+    /// Log time, s from the first frame.
+    pub t: f64,
+    /// Normalised innovation squared.
+    pub nis: f64,
+    /// The χ² bound, if the filter gates.
+    pub bound: Option<f64>,
+    /// The update was gated.
+    pub gated: bool,
+    /// Odometry (true) or matched pose.
+    pub odometry: bool,
+    /// diag R of the update.
+    pub r0: f64,
+    /// diag Q, first velocity term.
+    pub q_v: f64,
+}
+
+/// A matched scan, for the diagnostics plots.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScanPoint {
+    /// Log time, s.
+    pub t: f64,
+    /// Match score (mean grid probability).
+    pub score: f64,
+    /// Returns after the range filter.
+    pub points_in: u32,
+    /// After the fine voxel filter.
+    pub points_voxel: u32,
+    /// Used for matching.
+    pub points: u32,
+}
+
+/// Most diagnostics points kept per series (older ones are thinned out).
+const MAX_SERIES: usize = 20_000;
+
+/// One session's map, as the live view has told it so far.
+#[derive(Debug, Default)]
+pub struct LiveMap {
+    /// The session's identity and state.
+    pub session: Option<protocol::SessionInfo>,
+    /// Submaps by id.
+    pub submaps: BTreeMap<u32, Submap>,
+    /// Node poses: optimised ones, then those matched since.
+    pub nodes: Vec<(i64, Pose)>,
+    /// Loop closures (node, submap).
+    pub loop_closures: Vec<(u32, u32)>,
+    /// The latest matched pose.
+    pub current: Option<Pose>,
+    /// The filter updates.
+    pub filter: Vec<FilterPoint>,
+    /// The matched scans.
+    pub scans: Vec<ScanPoint>,
+    /// Last progress frame: percent, log time, scans, real-time factor.
+    pub progress: Option<(Option<f64>, f64, u64, f64)>,
+    /// The snapshot has arrived in full.
+    pub snapshot_done: bool,
+    /// The final optimisation has arrived.
+    pub final_graph: bool,
+    /// Frames that failed to decode.
+    pub bad_frames: u64,
+    first_time_ns: Option<i64>,
+    version: u64,
+}
+
+fn push_capped<T>(series: &mut Vec<T>, item: T) {
+    if series.len() >= MAX_SERIES {
+        // Keep every other point: the plot keeps its shape over a long run.
+        let mut i = 0;
+        series.retain(|_| {
+            i += 1;
+            i % 2 == 0
+        });
+    }
+    series.push(item);
+}
+
+impl LiveMap {
+    /// Applies one binary frame; a frame that does not decode is counted
+    /// and dropped.
+    pub fn apply_bytes(&mut self, bytes: &[u8]) {
+        match protocol::decode(bytes) {
+            Ok(frame) => self.apply(frame),
+            Err(_) => self.bad_frames += 1,
+        }
+    }
+
+    fn seconds(&mut self, time_ns: i64) -> f64 {
+        let first = *self.first_time_ns.get_or_insert(time_ns);
+        (time_ns - first) as f64 * 1e-9
+    }
+
+    /// Applies one frame.
+    pub fn apply(&mut self, frame: Frame) {
+        match frame {
+            Frame::Session(info) => {
+                // A snapshot follows: it resends every node and loop
+                // closure (submaps are replaced tile by tile).
+                self.nodes.clear();
+                self.loop_closures.clear();
+                self.snapshot_done = false;
+                self.final_graph = false;
+                self.session = Some(info);
+            }
+            Frame::Pose {
+                time_ns,
+                pose,
+                node,
+                score,
+                points,
+                points_in,
+                points_voxel,
+            } => {
+                self.current = Some(pose);
+                if node.is_some_and(|n| n as usize == self.nodes.len()) {
+                    self.nodes.push((time_ns, pose));
+                }
+                let t = self.seconds(time_ns);
+                push_capped(
+                    &mut self.scans,
+                    ScanPoint {
+                        t,
+                        score: f64::from(score),
+                        points_in,
+                        points_voxel,
+                        points,
+                    },
+                );
+            }
+            Frame::Submap(tile) => self.apply_tile(tile),
+            Frame::Graph {
+                nodes,
+                submaps,
+                is_final,
+            } => {
+                // Nodes matched after this optimisation keep their place
+                // at the end.
+                let later: Vec<(i64, Pose)> = self.nodes.get(nodes.len()..).unwrap_or(&[]).to_vec();
+                self.nodes = nodes;
+                self.nodes.extend(later);
+                for (id, pose) in submaps.into_iter().enumerate() {
+                    if let Some(s) = self.submaps.get_mut(&(id as u32)) {
+                        s.tile.pose = pose;
+                    }
+                }
+                self.final_graph |= is_final;
+            }
+            Frame::LoopClosure { node, submap, .. } => self.loop_closures.push((node, submap)),
+            Frame::Filter {
+                time_ns,
+                sensor,
+                nis,
+                nis_bound,
+                gated,
+                q_diag,
+                r_diag,
+                ..
+            } => {
+                let t = self.seconds(time_ns);
+                push_capped(
+                    &mut self.filter,
+                    FilterPoint {
+                        t,
+                        nis,
+                        bound: nis_bound,
+                        gated,
+                        odometry: sensor == "odometry",
+                        r0: r_diag.first().copied().unwrap_or(0.0),
+                        q_v: q_diag.get(3).copied().unwrap_or(0.0),
+                    },
+                );
+            }
+            Frame::Progress {
+                percent,
+                log_time_s,
+                scans,
+                realtime_factor,
+            } => self.progress = Some((percent, log_time_s, scans, realtime_factor)),
+            Frame::SnapshotEnd => self.snapshot_done = true,
+        }
+    }
+
+    fn apply_tile(&mut self, mut tile: Tile) {
+        let previous = self
+            .submaps
+            .get(&tile.id)
+            .filter(|s| (s.tile.width, s.tile.height) == (tile.width, tile.height))
+            .map(|s| s.cells.as_slice());
+        let Ok(cells) = protocol::tile_cells(&tile, previous) else {
+            self.bad_frames += 1;
+            return;
+        };
+        tile.cells = protocol::TileCells::Full(Vec::new());
+        self.version += 1;
+        self.submaps.insert(
+            tile.id,
+            Submap {
+                tile,
+                cells,
+                version: self.version,
+            },
+        );
+    }
+
+    /// The bounding box of everything known, world metres: (min, max).
+    pub fn bounds(&self) -> Option<([f64; 2], [f64; 2])> {
+        let mut lo = [f64::INFINITY; 2];
+        let mut hi = [f64::NEG_INFINITY; 2];
+        let mut grow = |x: f64, y: f64| {
+            lo = [lo[0].min(x), lo[1].min(y)];
+            hi = [hi[0].max(x), hi[1].max(y)];
+        };
+        for (_, p) in &self.nodes {
+            grow(p.x, p.y);
+        }
+        for s in self.submaps.values() {
+            for c in submap_corners(&s.tile) {
+                grow(c[0], c[1]);
+            }
+        }
+        (lo[0] <= hi[0]).then_some((lo, hi))
+    }
+}
+
+/// A submap's four corners in the world (lower-left, lower-right,
+/// upper-right, upper-left of the grid): a grid point p is at
+/// pose · local_pose⁻¹ · p.
+pub fn submap_corners(t: &Tile) -> [[f64; 2]; 4] {
+    let (w, h) = (
+        f64::from(t.width) * t.resolution,
+        f64::from(t.height) * t.resolution,
+    );
+    let (ox, oy) = t.origin;
+    [[ox, oy], [ox + w, oy], [ox + w, oy + h], [ox, oy + h]].map(|p| to_world(t, p))
+}
+
+/// A point of a submap's local frame, in the world.
+pub fn to_world(t: &Tile, p: [f64; 2]) -> [f64; 2] {
+    // local_pose⁻¹ · p
+    let l = t.local_pose;
+    let (s, c) = l.theta.sin_cos();
+    let (dx, dy) = (p[0] - l.x, p[1] - l.y);
+    let q = [c * dx + s * dy, -s * dx + c * dy];
+    // pose · q
+    let g = t.pose;
+    let (s, c) = g.theta.sin_cos();
+    [g.x + c * q[0] - s * q[1], g.y + s * q[0] + c * q[1]]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mapwright_protocol::{TileCells, deflate, delta, encode};
+
+    fn tile(cells: TileCells, pose: Pose) -> Tile {
+        Tile {
+            id: 0,
+            pose,
+            local_pose: Pose::default(),
+            resolution: 0.5,
+            origin: (-1.0, -1.0),
+            width: 4,
+            height: 4,
+            finished: false,
+            cells,
+        }
+    }
+
+    #[test]
+    fn a_delta_tile_rebuilds_the_cells_and_a_graph_moves_the_submap() {
+        let mut map = LiveMap::default();
+        let first: Vec<u8> = (0..16).collect();
+        let mut second = first.clone();
+        second[5] = 200;
+        map.apply_bytes(&encode(&Frame::Submap(tile(
+            TileCells::Full(deflate(&first)),
+            Pose::default(),
+        ))));
+        map.apply_bytes(&encode(&Frame::Submap(tile(
+            TileCells::Delta(delta(&first, &second)),
+            Pose::default(),
+        ))));
+        assert_eq!(map.submaps[&0].cells, second);
+        let moved = Pose {
+            x: 10.0,
+            y: 0.0,
+            theta: std::f64::consts::FRAC_PI_2,
+        };
+        map.apply(Frame::Graph {
+            nodes: vec![(0, moved)],
+            submaps: vec![moved],
+            is_final: true,
+        });
+        // The grid's lower-left corner (-1, -1) turned by 90° about the
+        // origin and shifted by 10 m in x.
+        let c = submap_corners(&map.submaps[&0].tile)[0];
+        assert!(
+            (c[0] - 11.0).abs() < 1e-9 && (c[1] + 1.0).abs() < 1e-9,
+            "{c:?}"
+        );
+        assert!(map.final_graph && map.nodes.len() == 1);
+    }
+
+    #[test]
+    fn garbage_frames_are_counted_not_applied() {
+        let mut map = LiveMap::default();
+        map.apply_bytes(&[0xff, 1, 2, 3]);
+        map.apply_bytes(&[]);
+        assert_eq!(map.bad_frames, 2);
+        assert!(map.submaps.is_empty() && map.bounds().is_none());
+    }
+
+    #[test]
+    fn nodes_matched_after_an_optimisation_stay_at_the_end() {
+        let mut map = LiveMap::default();
+        for n in 0..3 {
+            map.apply(Frame::Pose {
+                time_ns: n,
+                pose: Pose {
+                    x: n as f64,
+                    ..Pose::default()
+                },
+                node: Some(n as u32),
+                score: 0.5,
+                points: 100,
+                points_in: 180,
+                points_voxel: 170,
+            });
+        }
+        map.apply(Frame::Graph {
+            nodes: vec![(0, Pose::default()), (1, Pose::default())],
+            submaps: vec![],
+            is_final: false,
+        });
+        assert_eq!(map.nodes.len(), 3);
+        assert_eq!(map.nodes[2].1.x, 2.0);
+        assert_eq!(map.scans.len(), 3);
+    }
+
+    #[test]
+    fn the_session_list_parses_the_servers_json() {
+        let text = r#"{"sessions": [{"id":"0123456789abcdef","name":"aces","mode":"improved","state":"running",
+            "created_s":1,"log_bytes":10,"error":null,
+            "progress":{"bytes_read":5,"bytes_total":10,"percent":50.0,"log_time_s":12.5,
+            "scans":40,"nodes":12,"loop_closures":1,"realtime_factor":30.0}}]}"#;
+        let rows = serde_json::from_str::<SessionList>(text)
+            .unwrap_or_default()
+            .sessions;
+        assert_eq!(rows.len(), 1);
+        assert_eq!(rows[0].progress.as_ref().map(|p| p.nodes), Some(12));
+    }
+}

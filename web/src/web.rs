@@ -1,0 +1,240 @@
+//! The browser side: the [`Backend`] over fetch and WebSocket, the page's
+//! upload shim (`index.html`), and the exported entry points `start` and
+//! `mapwright_state` (the test hook).
+
+use std::cell::RefCell;
+use std::sync::{Arc, Mutex};
+
+use wasm_bindgen::JsCast;
+use wasm_bindgen::prelude::*;
+
+use crate::app::{App, Backend, Incoming, UploadStatus};
+use crate::model::SessionList;
+
+thread_local! {
+    static STATE: RefCell<String> = const { RefCell::new(String::new()) };
+}
+
+/// The app state as JSON: sessions, selection, what the map drew, frame
+/// time and widget rectangles.
+#[wasm_bindgen]
+pub fn mapwright_state() -> String {
+    STATE.with(|s| s.borrow().clone())
+}
+
+fn window() -> Result<web_sys::Window, JsValue> {
+    web_sys::window().ok_or_else(|| JsValue::from_str("no window"))
+}
+
+struct WebBackend {
+    ctx: egui::Context,
+    inbox: Arc<Mutex<Vec<Incoming>>>,
+    live: Option<(ewebsock::WsSender, ewebsock::WsReceiver)>,
+    fetching: Arc<Mutex<bool>>,
+}
+
+impl WebBackend {
+    fn push(inbox: &Arc<Mutex<Vec<Incoming>>>, msg: Incoming) {
+        inbox.lock().unwrap_or_else(|p| p.into_inner()).push(msg);
+    }
+
+    /// A request whose answer only matters through the next session list.
+    fn send(&self, method: &str, url: String) {
+        let request = ehttp::Request {
+            method: method.into(),
+            ..ehttp::Request::get(url)
+        };
+        let inbox = self.inbox.clone();
+        ehttp::fetch(request, move |r| match r {
+            Ok(r) if r.ok => {}
+            Ok(r) => Self::push(
+                &inbox,
+                Incoming::Error(format!("{}: {}", r.status, r.text().unwrap_or(""))),
+            ),
+            Err(e) => Self::push(&inbox, Incoming::Error(e)),
+        });
+    }
+}
+
+impl Backend for WebBackend {
+    fn fetch_sessions(&mut self) {
+        {
+            let mut busy = self.fetching.lock().unwrap_or_else(|p| p.into_inner());
+            if *busy {
+                return;
+            }
+            *busy = true;
+        }
+        let (inbox, busy, ctx) = (self.inbox.clone(), self.fetching.clone(), self.ctx.clone());
+        ehttp::fetch(ehttp::Request::get("/api/sessions"), move |r| {
+            let msg = match r {
+                Ok(r) if r.ok => match serde_json::from_slice::<SessionList>(&r.bytes) {
+                    Ok(list) => Incoming::Sessions(list.sessions),
+                    Err(e) => Incoming::Error(format!("session list: {e}")),
+                },
+                Ok(r) => Incoming::Error(format!("session list: HTTP {}", r.status)),
+                Err(e) => Incoming::Error(format!("session list: {e}")),
+            };
+            Self::push(&inbox, msg);
+            *busy.lock().unwrap_or_else(|p| p.into_inner()) = false;
+            ctx.request_repaint();
+        });
+    }
+
+    fn open_live(&mut self, id: &str) {
+        self.live = None;
+        let Ok(location) = window().map(|w| w.location()) else {
+            return;
+        };
+        let scheme = match location.protocol().as_deref() {
+            Ok("https:") => "wss",
+            _ => "ws",
+        };
+        let host = location.host().unwrap_or_default();
+        let url = format!("{scheme}://{host}/api/sessions/{id}/live");
+        let ctx = self.ctx.clone();
+        match ewebsock::connect_with_wakeup(url, ewebsock::Options::default(), move || {
+            ctx.request_repaint()
+        }) {
+            Ok(pair) => self.live = Some(pair),
+            Err(e) => Self::push(&self.inbox, Incoming::Error(format!("live view: {e}"))),
+        }
+    }
+
+    fn pick_and_upload(&mut self, mode: &str) {
+        let picked = window().and_then(|w| {
+            let f = js_sys::Reflect::get(&w, &"mapwright_pick".into())?;
+            f.dyn_into::<js_sys::Function>()?
+                .call1(&JsValue::NULL, &mode.into())
+        });
+        if picked.is_err() {
+            Self::push(
+                &self.inbox,
+                Incoming::Error("the page has no upload input".into()),
+            );
+        }
+    }
+
+    fn delete(&mut self, id: &str) {
+        self.send("DELETE", format!("/api/sessions/{id}"));
+    }
+
+    fn rerun(&mut self, id: &str) {
+        self.send("POST", format!("/api/sessions/{id}/rerun"));
+    }
+
+    fn poll(&mut self) -> Vec<Incoming> {
+        let mut out = std::mem::take(&mut *self.inbox.lock().unwrap_or_else(|p| p.into_inner()));
+        if let Some((_, rx)) = &self.live {
+            while let Some(event) = rx.try_recv() {
+                match event {
+                    ewebsock::WsEvent::Message(ewebsock::WsMessage::Binary(b)) => {
+                        out.push(Incoming::Frame(b))
+                    }
+                    ewebsock::WsEvent::Error(e) => {
+                        out.push(Incoming::Error(format!("live view: {e}")))
+                    }
+                    _ => {}
+                }
+            }
+        }
+        out
+    }
+
+    fn upload(&self) -> Option<UploadStatus> {
+        let w = window().ok()?;
+        let u = js_sys::Reflect::get(&w, &"mapwright_upload".into()).ok()?;
+        if u.is_null() || u.is_undefined() {
+            return None;
+        }
+        let get = |k: &str| js_sys::Reflect::get(&u, &k.into()).ok();
+        Some(UploadStatus {
+            name: get("name").and_then(|v| v.as_string()).unwrap_or_default(),
+            sent: get("sent").and_then(|v| v.as_f64()).unwrap_or(0.0),
+            total: get("total").and_then(|v| v.as_f64()).unwrap_or(0.0),
+            error: get("error").and_then(|v| v.as_string()),
+            id: get("id").and_then(|v| v.as_string()),
+        })
+    }
+
+    fn set_location(&mut self, session: Option<&str>) {
+        let url = match session {
+            Some(id) => format!("?session={id}"),
+            None => "/".into(),
+        };
+        if let Ok(history) = window().and_then(|w| w.history()) {
+            let _ = history.replace_state_with_url(&JsValue::NULL, "", Some(&url));
+        }
+    }
+
+    fn now_s(&self) -> f64 {
+        window()
+            .ok()
+            .and_then(|w| w.performance())
+            .map_or(0.0, |p| p.now() * 1e-3)
+    }
+
+    fn continuous(&self) -> bool {
+        window()
+            .ok()
+            .and_then(|w| js_sys::Reflect::get(&w, &"mapwright_continuous".into()).ok())
+            .is_some_and(|v| v.is_truthy())
+    }
+
+    fn publish_state(&mut self, json: String) {
+        STATE.with(|s| *s.borrow_mut() = json);
+    }
+}
+
+/// `?session=<id>` of the page's address.
+fn session_from_url() -> Option<String> {
+    let search = window().ok()?.location().search().ok()?;
+    search
+        .trim_start_matches('?')
+        .split('&')
+        .find_map(|kv| kv.strip_prefix("session="))
+        .filter(|id| id.len() == 16 && id.bytes().all(|b| b.is_ascii_hexdigit()))
+        .map(str::to_owned)
+}
+
+struct WebApp(App);
+
+impl eframe::App for WebApp {
+    fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
+        self.0.ui(ui);
+    }
+}
+
+/// Starts the app on the canvas with id `canvas_id`.
+#[wasm_bindgen]
+pub fn start(canvas_id: &str) -> Result<(), JsValue> {
+    let canvas = window()?
+        .document()
+        .and_then(|d| d.get_element_by_id(canvas_id))
+        .ok_or_else(|| JsValue::from_str("no canvas"))?
+        .dyn_into::<web_sys::HtmlCanvasElement>()?;
+    wasm_bindgen_futures::spawn_local(async move {
+        let started = eframe::WebRunner::new()
+            .start(
+                canvas,
+                eframe::WebOptions::default(),
+                Box::new(|cc| {
+                    let backend = WebBackend {
+                        ctx: cc.egui_ctx.clone(),
+                        inbox: Arc::default(),
+                        live: None,
+                        fetching: Arc::default(),
+                    };
+                    Ok(Box::new(WebApp(App::new(
+                        Box::new(backend),
+                        session_from_url(),
+                    ))))
+                }),
+            )
+            .await;
+        if let Err(e) = started {
+            web_sys::console::error_1(&e);
+        }
+    });
+    Ok(())
+}
