@@ -370,8 +370,14 @@ mod tests {
     #[test]
     fn bad_frames_are_errors() {
         assert_eq!(decode(&[]), Err(DecodeError::Empty));
-        assert_eq!(decode(&[2, 0]), Err(DecodeError::Version(2)));
-        assert!(matches!(decode(&[1, 200]), Err(DecodeError::Malformed(_))));
+        assert_eq!(
+            decode(&[VERSION + 1, 0]),
+            Err(DecodeError::Version(VERSION + 1))
+        );
+        assert!(matches!(
+            decode(&[VERSION, 200]),
+            Err(DecodeError::Malformed(_))
+        ));
         // A tile that claims more cells than it carries, or a deflate bomb
         // beyond its declared size.
         let bomb = deflate(&vec![0u8; 10_000]);

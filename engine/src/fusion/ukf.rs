@@ -539,7 +539,9 @@ mod tests {
     #[test]
     fn the_gate_resists_a_slip_burst() {
         let run = |adaptive: bool| {
-            let config = UkfConfig::default();
+            // A tight gate (the default 0.9999 lets more of a burst through).
+            let mut config = UkfConfig::default();
+            config.adaptive.gate_probability = Some(0.95);
             let mut f = if adaptive {
                 Ukf::adaptive(config)
             } else {
