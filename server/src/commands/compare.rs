@@ -164,14 +164,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .map(|r| load_reference_for(r, &args.log))
             .transpose()?,
     };
-    let out = args.out.clone().unwrap_or_else(|| {
-        let stem = args
-            .log
-            .file_name()
-            .and_then(|s| s.to_str())
-            .unwrap_or("log");
-        PathBuf::from("out/compare").join(stem.split('.').next().unwrap_or(stem))
-    });
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| super::default_out(Path::new("out/compare"), &args.log));
     let rows = run_variants(&args.log, &base, &variants, &truth, &out)?;
     super::write_atomic(
         &out.join("compare.json"),

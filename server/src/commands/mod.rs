@@ -53,6 +53,13 @@ pub fn load_config_file(path: Option<&Path>) -> anyhow::Result<SlamConfig> {
     SlamConfig::from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))
 }
 
+/// `base/<log name without extensions>`: where a command writes for a log
+/// when no `--out` is given.
+pub fn default_out(base: &Path, log: &Path) -> std::path::PathBuf {
+    let name = log.file_name().and_then(|s| s.to_str()).unwrap_or("log");
+    base.join(name.split('.').next().unwrap_or(name))
+}
+
 /// Reads a ground-truth relations file.
 pub fn load_relations(path: &Path) -> anyhow::Result<Vec<relations::Relation>> {
     let text =

@@ -129,14 +129,10 @@ pub fn peak_rss_mib() -> f64 {
 /// Runs SLAM on `args.log` and writes the results to the output directory.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let config = load_config(&args)?;
-    let out = args.out.clone().unwrap_or_else(|| {
-        let stem = args
-            .log
-            .file_name()
-            .and_then(|s| s.to_str())
-            .unwrap_or("log");
-        PathBuf::from("out").join(stem.split('.').next().unwrap_or(stem))
-    });
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| super::default_out(Path::new("out"), &args.log));
     let (result, summary) = run_to_dir(&args.log, &config, &out, args.quiet)?;
     let _ = result;
     println!(
