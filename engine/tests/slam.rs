@@ -136,7 +136,7 @@ fn time_going_backwards_and_huge_scans_do_not_break_the_run() {
 }
 
 #[test]
-fn the_aukf_motion_model_reports_every_odometry_and_pose_update() {
+fn the_aukf_motion_model_fuses_every_pose_and_predicts_with_the_odometry_without_an_imu() {
     let config = SlamConfig {
         motion_model: Some(slam::MotionModelKind::Aukf),
         ..SlamConfig::default()
@@ -157,10 +157,9 @@ fn the_aukf_motion_model_reports_every_odometry_and_pose_update() {
     let result = slam::run_log(logs::open(&bytes[..]).unwrap(), &config, &mut sink).unwrap();
     // Every matched scan but the first (which sets the frame) is fused.
     assert_eq!(poses, scans - 1);
-    assert!(
-        odometry > scans,
-        "{odometry} odometry updates for {scans} scans"
-    );
+    // A CARMEN log has no IMU: the odometry is the control input of the
+    // prediction, never a measurement.
+    assert_eq!(odometry, 0);
     assert!(result.trajectory.len() > 50);
 }
 

@@ -205,6 +205,16 @@ impl eframe::App for WebApp {
     }
 }
 
+/// eframe's options: dithering off, since on a software rasteriser
+/// (SwiftShader) every shaded fragment counts and the map has no gradients
+/// to band.
+fn web_options() -> eframe::WebOptions {
+    eframe::WebOptions {
+        dithering: false,
+        ..Default::default()
+    }
+}
+
 /// Starts the app on the canvas with id `canvas_id`.
 #[wasm_bindgen]
 pub fn start(canvas_id: &str) -> Result<(), JsValue> {
@@ -217,7 +227,7 @@ pub fn start(canvas_id: &str) -> Result<(), JsValue> {
         let started = eframe::WebRunner::new()
             .start(
                 canvas,
-                eframe::WebOptions::default(),
+                web_options(),
                 Box::new(|cc| {
                     let backend = WebBackend {
                         ctx: cc.egui_ctx.clone(),

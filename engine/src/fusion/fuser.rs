@@ -10,6 +10,10 @@
 //! - Wheel odometry poses are differenced into forward speed and yaw rate
 //!   over the interval between two messages, so CARMEN `ODOM` lines and ROS
 //!   `nav_msgs/Odometry` go through the same path.
+//! - With a gyro, the odometry is a measurement of the filters; without
+//!   one (a CARMEN log) nothing else could drive their prediction, and the
+//!   differenced odometry pose is the control input instead, so the filter
+//!   predicts what Cartographer's extrapolator does from the same data.
 //! - `odom` (plain fusion, the traditional method) integrates the odometry
 //!   distance along the gyro heading (the odometry heading when there is no
 //!   IMU); `ukf` and `aukf` are the filters of [`super::ukf`].
@@ -256,18 +260,37 @@ impl Fuser {
                 }
                 None
             }
+            Estimator::Filter(f) if twist.is_none() && gyro.is_none() => {
+                // No gyro drives the prediction: the odometry does, as the
+                // extrapolator's would. The part of the interval the filter
+                // has already predicted (with the previous rates) is left.
+                let from = self.time_ns.map_or(t0, |t| t.max(t0));
+                let left = (time_ns - from) as f64 / dt_ns as f64;
+                if left > 0.0 {
+                    f.predict_odometry(dt * left, dx * left, dtheta * left);
+                    self.time_ns = Some(time_ns);
+                }
+                self.rebase_unless_absolute();
+                None
+            }
             Estimator::Filter(f) => {
                 let (v, w) = twist.unwrap_or((dx / dt, dtheta / dt));
                 let d = f.update_odometry(v, w);
                 self.advance(time_ns);
-                if !self.absolute
-                    && let Estimator::Filter(f) = &mut self.estimator
-                {
-                    let (x, y, theta) = f.rebase();
-                    self.anchor *= rigid(x, y, theta);
-                }
+                self.rebase_unless_absolute();
                 d
             }
+        }
+    }
+
+    /// Dead reckoning (no absolute pose yet) moves the filter's origin to
+    /// its pose after every odometry message; see [`Ukf::rebase`].
+    fn rebase_unless_absolute(&mut self) {
+        if !self.absolute
+            && let Estimator::Filter(f) = &mut self.estimator
+        {
+            let (x, y, theta) = f.rebase();
+            self.anchor *= rigid(x, y, theta);
         }
     }
 
@@ -400,5 +423,57 @@ mod straight {
                 "{kind:?} {p:?}"
             );
         }
+    }
+}
+
+#[cfg(test)]
+mod without_gyro {
+    use super::*;
+
+    /// Odometry poses on a circle of radius 5 m at 1 m/s, every 50 ms.
+    fn circle(t_ns: i64) -> Pose2 {
+        let a = 0.2 * t_ns as f64 * 1e-9;
+        Pose2 {
+            x: 5.0 * a.sin(),
+            y: 5.0 - 5.0 * a.cos(),
+            theta: a,
+        }
+    }
+
+    #[test]
+    fn the_odometry_drives_the_filters_and_they_follow_it() {
+        for kind in [FilterKind::Ukf, FilterKind::Aukf] {
+            let mut f = Fuser::new(kind, &UkfConfig::default());
+            for i in 0..=600 {
+                let t = i64::from(i) * 50_000_000;
+                f.add_odometry_pose(t, circle(t));
+                // A prediction in the middle of the next interval (a scan
+                // between two odometry messages) must not be counted twice.
+                if i % 3 == 0 {
+                    f.advance_to(t + 20_000_000);
+                }
+            }
+            let (p, truth) = (f.pose(), circle(30_000_000_000));
+            let err = (p.x - truth.x).hypot(p.y - truth.y);
+            assert!(err < 0.02, "{kind:?}: {p:?} vs {truth:?}");
+            assert!(normalize_angle(p.theta - truth.theta).abs() < 1e-3);
+        }
+    }
+
+    #[test]
+    fn a_matched_pose_anchors_the_odometry_prediction() {
+        let mut f = Fuser::new(FilterKind::Aukf, &UkfConfig::default());
+        f.add_odometry_pose(0, circle(0));
+        f.set_pose(0, &rigid(10.0, 0.0, 0.0));
+        for i in 1..=4 {
+            let t = i64::from(i) * 50_000_000;
+            f.add_odometry_pose(t, circle(t));
+        }
+        // The odometry's own motion since t = 0, composed onto the anchor.
+        let expected = rigid(10.0, 0.0, 0.0) * Rigid2::from(circle(200_000_000));
+        let (x, y, theta) = xyt(&expected);
+        let p = f.pose();
+        assert!((p.x - x).abs() < 1e-4 && (p.y - y).abs() < 1e-4, "{p:?}");
+        assert!((p.theta - theta).abs() < 1e-6);
     }
 }

@@ -216,6 +216,22 @@ pub fn process(s: &State, dt: f64, gyro: Option<f64>) -> State {
     ])
 }
 
+/// The process model driven by a wheel odometry increment (`dx` forward,
+/// `dtheta` turned, over `dt` seconds): the pose moves by it and the speed
+/// and yaw rate become its rates. Used when there is no gyro to drive the
+/// prediction.
+pub fn process_odometry(s: &State, dt: f64, dx: f64, dtheta: f64) -> State {
+    let mid = s[2] + 0.5 * dtheta;
+    State::from([
+        s[0] + dx * mid.cos(),
+        s[1] + dx * mid.sin(),
+        s[2] + dtheta,
+        dx / dt,
+        dtheta / dt,
+        s[5],
+    ])
+}
+
 impl Ukf {
     /// The plain UKF at rest at the origin (`config.adaptive` unused).
     pub fn new(config: UkfConfig) -> Self {
@@ -302,6 +318,36 @@ impl Ukf {
         let moved: Vec<State> = points.iter().map(|s| process(s, dt, gyro)).collect();
         let q = Cov::from_diagonal(&(self.q_rate * dt));
         let (x, p) = unscented::transform(&moved, &self.weights, &q, &STATE_ANGLES);
+        self.x = x;
+        self.p = p;
+        self.sigmas = Some(moved);
+        self.since_update_s += dt;
+    }
+
+    /// Advances the state by a wheel odometry increment over `dt` seconds,
+    /// the odometry as the control input (a robot without an IMU). Its
+    /// noise is the odometry's speed and yaw-rate noise integrated over
+    /// `dt`, added to the position and heading on top of Φ·dt.
+    pub fn predict_odometry(&mut self, dt: f64, dx: f64, dtheta: f64) {
+        if !(dt > 0.0 && dx.is_finite() && dtheta.is_finite()) {
+            return;
+        }
+        let points = self.sigma_points();
+        let moved: Vec<State> = points
+            .iter()
+            .map(|s| process_odometry(s, dt, dx, dtheta))
+            .collect();
+        let mut q = self.q_rate * dt;
+        let (sv, sw) = (self.r_odometry[0] * dt * dt, self.r_odometry[1] * dt * dt);
+        q[0] += sv;
+        q[1] += sv;
+        q[2] += sw;
+        let (x, p) = unscented::transform(
+            &moved,
+            &self.weights,
+            &Cov::from_diagonal(&q),
+            &STATE_ANGLES,
+        );
         self.x = x;
         self.p = p;
         self.sigmas = Some(moved);
