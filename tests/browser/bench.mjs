@@ -2,8 +2,9 @@
 // a fresh release server, then in headless Chromium (WebGL2 on SwiftShader)
 // measures the time from navigation to the first map on screen and the
 // frame time of the finished session while the app repaints continuously,
-// at two window sizes. Also prints the
-// bundle size. Usage: node tests/browser/bench.mjs [LOG]
+// at two window sizes. For scale it also measures the page with no session
+// open and the floor of the browser itself: a bare WebGL2 canvas cleared
+// every frame. Also prints the bundle size. Usage: node tests/browser/bench.mjs [LOG]
 import { statSync, readFileSync } from 'node:fs';
 import { gzipSync } from 'node:zlib';
 import { join } from 'node:path';
@@ -31,6 +32,31 @@ try {
     await new Promise((r) => setTimeout(r, 500));
   }
   for (const viewport of [{ width: 1280, height: 800 }, { width: 800, height: 600 }]) {
+    const bare = await browser.newPage({ viewport });
+    await bare.setContent(`<canvas id=c width=${viewport.width} height=${viewport.height}></canvas>`);
+    const clearMs = await bare.evaluate(async () => {
+      const g = document.getElementById('c').getContext('webgl2');
+      let n = 0;
+      const t0 = performance.now();
+      await new Promise((done) => {
+        const frame = () => {
+          g.clearColor(n % 2, 0.5, 0.5, 1);
+          g.clear(g.COLOR_BUFFER_BIT);
+          if (++n < 60) requestAnimationFrame(frame); else done();
+        };
+        requestAnimationFrame(frame);
+      });
+      return (performance.now() - t0) / 60;
+    });
+    console.log(`${viewport.width}×${viewport.height} bare WebGL2 clear: frame ${clearMs.toFixed(1)} ms`);
+    await bare.goto(`${server.url}/`);
+    await waitForState(bare, (s) => s.sessions.length > 0, 'the session list');
+    await bare.evaluate(() => { window.mapwright_continuous = true; });
+    await bare.waitForTimeout(6000);
+    const empty = await state(bare);
+    console.log(`${viewport.width}×${viewport.height} no session open: frame ${empty.frame_ms.toFixed(1)} ms, UI ${empty.ui_ms.toFixed(1)} ms`);
+    await bare.close();
+
     const page = await browser.newPage({ viewport });
     const start = Date.now();
     await page.goto(`${server.url}/?session=${created.id}`);

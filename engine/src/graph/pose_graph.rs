@@ -36,7 +36,11 @@ pub struct PoseGraphConfig {
     pub local_slam_pose_rotation_weight: f64,
     /// Weight of consecutive odometry translation.
     pub odometry_translation_weight: f64,
-    /// Weight of consecutive odometry rotation.
+    /// Weight of consecutive odometry rotation. 0 by default, unlike
+    /// Cartographer's 1e5: at equal weight with the local-SLAM pose the
+    /// graph splits every heading change between the wheels and the scan
+    /// matcher, and wheel odometry turns worst (on aces the relation
+    /// rotation error fell from 0.701° to 0.512° without it).
     pub odometry_rotation_weight: f64,
     /// Huber scale of loop-closure constraints.
     pub huber_scale: f64,
@@ -56,7 +60,7 @@ impl Default for PoseGraphConfig {
             local_slam_pose_translation_weight: 1e5,
             local_slam_pose_rotation_weight: 1e5,
             odometry_translation_weight: 1e5,
-            odometry_rotation_weight: 1e5,
+            odometry_rotation_weight: 0.0,
             huber_scale: 1e1,
             optimizer: OptimizerConfig {
                 max_iterations: 50,
