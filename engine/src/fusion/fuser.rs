@@ -232,11 +232,16 @@ impl Fuser {
             return None;
         }
         self.odom = Some((time_ns, current));
-        if dt_ns > ODOM_GAP_NS {
+        let gyro = self.gyro_at(time_ns);
+        let control = twist.is_none() && gyro.is_none() && self.filter().is_some();
+        // A mean velocity over a gap says little; an increment is exact
+        // whatever the gap (aces has one of 2.95 s in which the robot moved
+        // 0.38 m, beyond the scan matcher's window).
+        if dt_ns > ODOM_GAP_NS && !control {
             return None;
         }
         let dt = dt_ns as f64 * 1e-9;
-        let (dx, _, dtheta) = xyt(&(p0.inverse() * current));
+        let (dx, dy, dtheta) = xyt(&(p0.inverse() * current));
         // A twist is the velocity now: predict to now, then update. A
         // differenced pose is the mean velocity over [t0, now]: update the
         // velocity first, so the prediction to now rides on it instead of
@@ -244,7 +249,6 @@ impl Fuser {
         if twist.is_some() || matches!(self.estimator, Estimator::DeadReckoning { .. }) {
             self.advance(time_ns);
         }
-        let gyro = self.gyro_at(time_ns);
         match &mut self.estimator {
             Estimator::DeadReckoning { x, y, theta } => {
                 // The heading halfway through the interval; without a gyro
@@ -260,14 +264,14 @@ impl Fuser {
                 }
                 None
             }
-            Estimator::Filter(f) if twist.is_none() && gyro.is_none() => {
+            Estimator::Filter(f) if control => {
                 // No gyro drives the prediction: the odometry does, as the
                 // extrapolator's would. The part of the interval the filter
                 // has already predicted (with the previous rates) is left.
                 let from = self.time_ns.map_or(t0, |t| t.max(t0));
                 let left = (time_ns - from) as f64 / dt_ns as f64;
                 if left > 0.0 {
-                    f.predict_odometry(dt * left, dx * left, dtheta * left);
+                    f.predict_odometry(dt * left, [dx * left, dy * left, dtheta * left]);
                     self.time_ns = Some(time_ns);
                 }
                 self.rebase_unless_absolute();
@@ -458,6 +462,20 @@ mod without_gyro {
             assert!(err < 0.02, "{kind:?}: {p:?} vs {truth:?}");
             assert!(normalize_angle(p.theta - truth.theta).abs() < 1e-3);
         }
+    }
+
+    #[test]
+    fn an_odometry_gap_keeps_its_increment() {
+        let mut f = Fuser::new(FilterKind::Aukf, &UkfConfig::default());
+        f.set_pose(0, &Rigid2::identity());
+        f.add_odometry_pose(0, circle(0));
+        // 3 s without odometry, then the robot is 3 m further on.
+        f.add_odometry_pose(3_000_000_000, circle(3_000_000_000));
+        let (p, truth) = (f.pose(), circle(3_000_000_000));
+        assert!(
+            (p.x - truth.x).hypot(p.y - truth.y) < 0.02,
+            "{p:?} vs {truth:?}"
+        );
     }
 
     #[test]

@@ -196,6 +196,8 @@ pub struct Ukf {
     sigmas: Option<Vec<State>>,
     /// Seconds predicted since the last update (scales the Q estimate).
     since_update_s: f64,
+    /// The χ² bound of the odometry's NIS (2 degrees of freedom), if gated.
+    odometry_gate: Option<f64>,
 }
 
 fn squares<const M: usize>(std: &[f64; M]) -> SVector<f64, M> {
@@ -216,15 +218,15 @@ pub fn process(s: &State, dt: f64, gyro: Option<f64>) -> State {
     ])
 }
 
-/// The process model driven by a wheel odometry increment (`dx` forward,
-/// `dtheta` turned, over `dt` seconds): the pose moves by it and the speed
-/// and yaw rate become its rates. Used when there is no gyro to drive the
-/// prediction.
-pub fn process_odometry(s: &State, dt: f64, dx: f64, dtheta: f64) -> State {
-    let mid = s[2] + 0.5 * dtheta;
+/// The process model driven by a wheel odometry increment `(dx, dy,
+/// dtheta)` in the robot's frame over `dt` seconds: the pose is composed
+/// with it and the speed and yaw rate become its rates. Used when there is
+/// no gyro to drive the prediction.
+pub fn process_odometry(s: &State, dt: f64, [dx, dy, dtheta]: [f64; 3]) -> State {
+    let (sin, cos) = s[2].sin_cos();
     State::from([
-        s[0] + dx * mid.cos(),
-        s[1] + dx * mid.sin(),
+        s[0] + dx * cos - dy * sin,
+        s[1] + dx * sin + dy * cos,
         s[2] + dtheta,
         dx / dt,
         dtheta / dt,
@@ -255,6 +257,10 @@ impl Ukf {
             r_pose: squares(&config.pose_std),
             sigmas: None,
             since_update_s: 0.0,
+            odometry_gate: adaptive
+                .as_ref()
+                .and_then(|a| a.gate_probability)
+                .map(|p| chi2_quantile(2, p)),
             adaptive,
             config,
         }
@@ -328,14 +334,14 @@ impl Ukf {
     /// the odometry as the control input (a robot without an IMU). Its
     /// noise is the odometry's speed and yaw-rate noise integrated over
     /// `dt`, added to the position and heading on top of Φ·dt.
-    pub fn predict_odometry(&mut self, dt: f64, dx: f64, dtheta: f64) {
-        if !(dt > 0.0 && dx.is_finite() && dtheta.is_finite()) {
+    pub fn predict_odometry(&mut self, dt: f64, increment: [f64; 3]) {
+        if !(dt > 0.0 && increment.iter().all(|v| v.is_finite())) {
             return;
         }
         let points = self.sigma_points();
         let moved: Vec<State> = points
             .iter()
-            .map(|s| process_odometry(s, dt, dx, dtheta))
+            .map(|s| process_odometry(s, dt, increment))
             .collect();
         let mut q = self.q_rate * dt;
         let (sv, sw) = (self.r_odometry[0] * dt * dt, self.r_odometry[1] * dt * dt);
@@ -423,10 +429,7 @@ impl Ukf {
         // Only the wheel odometry is gated and adapted: a scan-matched pose
         // is the reference the filter follows, not a noisy sensor.
         let adaptive = self.adaptive.clone().filter(|_| sensor == "odometry");
-        let bound = adaptive
-            .as_ref()
-            .and_then(|a| a.gate_probability)
-            .map(|p| chi2_quantile(M, p));
+        let bound = adaptive.as_ref().and(self.odometry_gate);
         let gated = bound.is_some_and(|b| nis > b);
         if let (true, Some(b)) = (gated, bound) {
             s = pzz + r * inflation(&nu, &pzz, &r, b);
