@@ -6,8 +6,9 @@
 //! 3. Weight it (22–23): a *redundancy* term, low where the submap cell is
 //!    already confidently occupied (the grid's odds encode how many scans
 //!    hit it: the point adds little), high where the cell is unknown, free
-//!    or uncertain; times a *support* term, low for an isolated return with
-//!    no neighbour within one voxel (likely noise).
+//!    or uncertain; times a *support* term, low for an isolated return
+//!    (likely noise): one alone in its voxel whose neighbours in beam order
+//!    are further than two voxels or two beam spacings at its range.
 //! 4. Screen (24–25): drop centroids whose weight is below a fraction of the
 //!    mean, then resample by weight down to a target count, never below a
 //!    floor that keeps the scan matchable.
@@ -52,7 +53,8 @@ pub struct WeightedVoxelConfig {
     /// Redundancy of a cell at the grid's maximum probability: a point there
     /// keeps this fraction of its weight (1 = no redundancy weighting).
     pub redundancy_floor: f64,
-    /// Points in a voxel's 3 × 3 neighbourhood (itself included) for full
+    /// Points in a voxel plus neighbouring centroids in beam order within
+    /// reach (two voxels or two beam spacings at its range) for full
     /// support; fewer scale the weight down proportionally.
     pub support_points: usize,
     /// How the screened centroids are cut to `target_points`.
@@ -174,6 +176,23 @@ fn voxelize(points: &[Point2<f64>], size: f64) -> (Vec<Point2<f64>>, VoxelCounts
     (centroids, counts)
 }
 
+/// The median angle between consecutive points seen from the origin (the
+/// scan's beam spacing where returns are dense), radians.
+fn angular_spacing(points: &[Point2<f64>]) -> f64 {
+    let mut gaps: Vec<f64> = points
+        .windows(2)
+        .map(|w| {
+            let d = w[1].y.atan2(w[1].x) - w[0].y.atan2(w[0].x);
+            crate::geometry::normalize_angle(d).abs()
+        })
+        .collect();
+    if gaps.is_empty() {
+        return 0.0;
+    }
+    let mid = gaps.len() / 2;
+    *gaps.select_nth_unstable_by(mid, f64::total_cmp).1
+}
+
 /// The redundancy term: 1 for an unknown, free or uncertain cell, falling
 /// linearly to `floor` as the cell's probability reaches the grid maximum.
 fn redundancy(probability: Option<f32>, floor: f64) -> f64 {
@@ -212,17 +231,26 @@ pub fn weighted_voxel_filter(
 ) -> (WeightedPoints, usize) {
     let (centroids, counts) = voxelize(points, cfg.voxel_size);
     let voxels = centroids.len();
+    let spacing = angular_spacing(points);
     let mut unknown = Vec::with_capacity(voxels);
     let weights: Vec<f64> = centroids
         .iter()
-        .map(|c| {
-            let (kx, ky) = voxel_key(c, cfg.voxel_size);
-            let neighbourhood: usize = (-1..=1)
-                .flat_map(|dx| (-1..=1).map(move |dy| (kx + dx, ky + dy)))
-                .filter_map(|k| counts.get(&k))
-                .sum();
+        .enumerate()
+        .map(|(i, c)| {
+            let own = counts[&voxel_key(c, cfg.voxel_size)];
+            // Neighbours are the centroids before and after in beam order
+            // within reach of this one: two voxels, or two beam spacings at
+            // its range (a far wall's returns are further apart than any
+            // voxel neighbourhood, and they fix the heading best).
+            let reach = 2.0 * cfg.voxel_size.max(c.coords.norm() * spacing);
+            let neighbours = [i.checked_sub(1), Some(i + 1)]
+                .into_iter()
+                .flatten()
+                .filter_map(|j| centroids.get(j))
+                .filter(|n| (*n - c).norm() <= reach)
+                .count();
             let support =
-                (neighbourhood.min(cfg.support_points)) as f64 / cfg.support_points as f64;
+                ((own + neighbours).min(cfg.support_points)) as f64 / cfg.support_points as f64;
             let probability =
                 grid.and_then(|g| g.probability(g.limits().cell_of(&(prediction * c))));
             unknown.push(probability.is_none());
@@ -339,6 +367,30 @@ mod tests {
         let lone = out.points.iter().position(|p| p.x == 3.0).expect("kept");
         let wall = out.weights[0];
         assert!((out.weights[lone] - 0.5 * wall).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_far_wall_seen_by_sparse_beams_is_fully_supported() {
+        // Beams 1° apart: 17 cm between returns on a wall at 10 m, more
+        // than a voxel neighbourhood; 1.7 cm on a wall at 1 m.
+        let pts: Vec<Point2<f64>> = (-20..=60)
+            .map(|i| {
+                let (a, r) = (f64::from(i).to_radians(), if i <= 20 { 10.0 } else { 1.0 });
+                Point2::new(r * a.cos(), r * a.sin())
+            })
+            .collect();
+        let c = WeightedVoxelConfig {
+            min_relative_weight: 0.0,
+            ..cfg()
+        };
+        let (out, _) = weighted_voxel_filter(&pts, None, &Rigid2::identity(), &c);
+        let (lo, hi) = out
+            .weights
+            .iter()
+            .fold((f64::INFINITY, 0.0f64), |(lo, hi), &w| {
+                (lo.min(w), hi.max(w))
+            });
+        assert!((hi - lo) < 1e-12, "{lo} … {hi}");
     }
 
     #[test]
