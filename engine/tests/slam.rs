@@ -1,6 +1,7 @@
 //! The SLAM pipeline end to end on real data: relation errors against the
-//! ACES ground truth inside the bundled 300 s sample, the exported map,
-//! determinism, and bad input.
+//! ACES ground truth inside the bundled 300 s sample, a stretch of mit-csail
+//! against its GMapping reference, the exported map, determinism, and bad
+//! input.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -8,7 +9,7 @@ mod common;
 
 use std::io::Read;
 
-use mapwright_engine::eval::{relation_errors, relations::read_relations};
+use mapwright_engine::eval::{ate_rpe, relation_errors, relations::read_relations, trajectory};
 use mapwright_engine::logs;
 use mapwright_engine::slam::{self, SlamConfig, SlamError, events};
 
@@ -33,6 +34,26 @@ fn sample_excerpt(seconds: f64) -> Vec<u8> {
             let f: Vec<&str> = l.split_whitespace().collect();
             !(l.starts_with("FLASER") || l.starts_with("ODOM"))
                 || f[f.len() - 3].parse::<f64>().unwrap() < start + seconds
+        })
+        .collect();
+    (lines.join("\n") + "\n").into_bytes()
+}
+
+/// The lines of a gzipped CARMEN log whose `logger_timestamp` (seconds from
+/// the log's start, the last field) is in `[from, to)`, as CARMEN text.
+fn carmen_excerpt(rel: &str, from: f64, to: f64) -> Vec<u8> {
+    let mut text = String::new();
+    flate2::read::MultiGzDecoder::new(std::fs::File::open(common::data(rel)).unwrap())
+        .read_to_string(&mut text)
+        .unwrap();
+    let lines: Vec<&str> = text
+        .lines()
+        .filter(|l| {
+            let t = l
+                .split_whitespace()
+                .last()
+                .and_then(|f| f.parse::<f64>().ok());
+            l.starts_with("FLASER") && t.is_some_and(|t| (from..to).contains(&t))
         })
         .collect();
     (lines.join("\n") + "\n").into_bytes()
@@ -226,4 +247,30 @@ fn the_improved_mode_runs_the_aukf_and_the_weighted_voxel_filter() {
         ablation.point_filter(),
         slam::PointFilterKind::WeightedVoxel
     );
+}
+
+#[test]
+fn mit_csail_through_a_frozen_odometry_u_turn_follows_the_reference() {
+    // 300–360 s of mit-csail: at 337 s the robot turns 180° in place while
+    // its odometry reports one pose for 1 s, then 85° in one step. Counting
+    // the catch-up on top of what the scan matcher followed sent the map
+    // down another corridor: ATE 8.8 m over the whole log, 8.0 m over this
+    // stretch (measured now: 0.16 m baseline, 0.26 m improved).
+    let bytes = carmen_excerpt("mit-csail/mit-csail.clf.gz", 300.0, 360.0);
+    for mode in [slam::Mode::Baseline, slam::Mode::Improved] {
+        let config = SlamConfig {
+            mode,
+            ..SlamConfig::default()
+        };
+        let result = run(&bytes, &config).unwrap();
+        let reference = trajectory::reference_from_corrected(
+            common::open("radish-corrected/csail-corrected.log.gz").as_mut(),
+            logs::open(&bytes[..]).unwrap().as_mut(),
+        )
+        .unwrap();
+        let e = ate_rpe(&result.trajectory, &reference).unwrap();
+        println!("{mode:?}: {e:?}");
+        assert!(e.matched > 50, "{e:?}");
+        assert!(e.ate_rmse_m < 0.3, "{mode:?}: {e:?}");
+    }
 }

@@ -6,9 +6,18 @@
 //! ACES log across its 3 s scan gap); otherwise the velocity estimated from
 //! the last two matched poses is extrapolated. With an IMU, the rotation is
 //! the integrated gyro yaw rate instead.
+//!
+//! Odometry that does not change says nothing: the robot stands, or the
+//! odometry lags. mit-csail's B21 reports one pose for the 1 s of an in-place
+//! turn, then 85° at once. So the matched poses' velocity carries the
+//! prediction while the odometry stands still, and once it moves again its
+//! increment is composed onto the matched pose of the scan where it last
+//! changed — not onto the last one, which would count the turn the scan
+//! matcher already followed twice.
 
 use std::collections::VecDeque;
 
+use super::odometry_buffer::same_pose;
 use super::{MotionModel, OdometryBuffer};
 use crate::geometry::{Rigid2, rigid, xyt};
 use crate::sensor::{Imu, Odometry, Pose2};
@@ -22,6 +31,9 @@ pub struct Extrapolator {
     /// The last two matched poses.
     poses: VecDeque<(i64, Rigid2)>,
     odometry: OdometryBuffer,
+    /// The matched pose and odometry reading of the scan where the odometry
+    /// last changed.
+    anchor: Option<(Rigid2, Rigid2)>,
     /// Gyro yaw rate samples (time, ω_z).
     gyro: VecDeque<(i64, f64)>,
 }
@@ -84,6 +96,11 @@ impl MotionModel for Extrapolator {
         while self.poses.len() > 2 {
             self.poses.pop_front();
         }
+        if let Some(reading) = self.odometry.at(time_ns)
+            && !self.anchor.is_some_and(|(_, a)| same_pose(&a, &reading))
+        {
+            self.anchor = Some((*pose, reading));
+        }
         self.odometry.trim_before(time_ns - 1_000_000_000);
     }
 
@@ -91,22 +108,31 @@ impl MotionModel for Extrapolator {
         let Some(&(t1, p1)) = self.poses.back() else {
             return Rigid2::identity();
         };
-        let delta = match self.odometry_between(t1, time_ns) {
-            Some(d) => d,
-            None => match self.poses.front() {
+        // No odometry yet at the last matched pose: it may have come since.
+        let anchor = self.anchor.or_else(|| Some((p1, self.odometry.at(t1)?)));
+        let from_odometry = match (anchor, self.odometry.at(time_ns)) {
+            (Some((pose, a)), Some(b)) if !same_pose(&a, &b) => Some(pose * (a.inverse() * b)),
+            _ => None,
+        };
+        let predicted = from_odometry.unwrap_or_else(|| {
+            let delta = match self.poses.front() {
                 Some(&(t0, p0)) if t0 < t1 => {
                     let (dx, dy, dt) = xyt(&(p0.inverse() * p1));
                     let s = (time_ns - t1) as f64 / (t1 - t0) as f64;
                     rigid(dx * s, dy * s, dt * s)
                 }
                 _ => Rigid2::identity(),
-            },
-        };
-        let (dx, dy, mut dtheta) = xyt(&delta);
-        if let Some(yaw) = self.gyro_yaw(t1, time_ns) {
-            dtheta = yaw;
+            };
+            p1 * delta
+        });
+        match self.gyro_yaw(t1, time_ns) {
+            // The gyro's rotation since the last matched pose.
+            Some(yaw) => {
+                let (x, y, _) = xyt(&predicted);
+                rigid(x, y, p1.rotation.angle() + yaw)
+            }
+            None => predicted,
         }
-        p1 * rigid(dx, dy, dtheta)
     }
 
     fn odometry_between(&self, from_ns: i64, to_ns: i64) -> Option<Rigid2> {
@@ -166,5 +192,34 @@ mod tests {
         }
         let (_, _, t) = xyt(&e.predict(2_000_000_000));
         assert!((t - (0.1 - 0.5)).abs() < 1e-9, "{t}");
+    }
+
+    #[test]
+    fn a_frozen_odometry_that_catches_up_is_not_counted_twice() {
+        let mut e = Extrapolator::new();
+        let odom = |theta: f64| Pose2 {
+            x: 0.0,
+            y: 0.0,
+            theta,
+        };
+        let ms = |m: i64| m * 1_000_000;
+        // Turning in place at 1 rad/s; the odometry reports 0.2 rad at
+        // 0.2 s, then the same pose for 1 s while the scan matcher follows
+        // the turn, then catches up at 1.4 s.
+        e.add_odometry_pose(0, odom(0.0));
+        e.add_pose(0, &rigid(0.0, 0.0, 0.0));
+        e.add_odometry_pose(ms(200), odom(0.2));
+        e.add_pose(ms(200), &rigid(0.0, 0.0, 0.2));
+        for t in [400, 600, 800, 1000, 1200] {
+            e.add_odometry_pose(ms(t), odom(0.2));
+            // Standing odometry: the matched poses' velocity predicts.
+            let (_, _, theta) = xyt(&e.predict(ms(t)));
+            assert!((theta - t as f64 * 1e-3).abs() < 1e-9, "{t}: {theta}");
+            e.add_pose(ms(t), &rigid(0.0, 0.0, t as f64 * 1e-3));
+        }
+        e.add_odometry_pose(ms(1400), odom(1.4));
+        let (_, _, theta) = xyt(&e.predict(ms(1400)));
+        // Composed onto the last matched pose, the catch-up would give 2.4.
+        assert!((theta - 1.4).abs() < 1e-9, "{theta}");
     }
 }

@@ -18,6 +18,7 @@
 //!   distance along the gyro heading (the odometry heading when there is no
 //!   IMU); `ukf` and `aukf` are the filters of [`super::ukf`].
 
+use super::odometry_buffer::same_pose;
 use super::ukf::{Ukf, UkfConfig, UpdateDiagnostics};
 use crate::geometry::{Rigid2, normalize_angle, rigid, xyt};
 use crate::sensor::{Imu, Odometry, Pose2};
@@ -85,6 +86,8 @@ pub struct Fuser {
     accel_sum: [f64; 3],
     /// Last odometry pose.
     odom: Option<(i64, Rigid2)>,
+    /// Last odometry pose a scan carried.
+    scan_odometry: Option<Rigid2>,
     /// The filter's pose is relative to this one (see [`Ukf::rebase`]).
     anchor: Rigid2,
     /// Whether an odometry message has set the odometry noise.
@@ -115,6 +118,7 @@ impl Fuser {
             odom: None,
             anchor: Rigid2::identity(),
             odometry_noise_set: false,
+            scan_odometry: None,
             absolute: false,
         }
     }
@@ -205,9 +209,23 @@ impl Fuser {
         self.add_odometry_measurement(time_ns, odom.pose2(), twist)
     }
 
-    /// Feeds a wheel odometry pose (differenced into speed and yaw rate);
-    /// returns the filter's update diagnostics.
+    /// Feeds the wheel odometry pose a scan carries (differenced into speed
+    /// and yaw rate); returns the filter's update diagnostics.
+    ///
+    /// The same pose as the previous scan's says nothing — the robot
+    /// stands, or the odometry lags (see `Extrapolator`) — and is skipped:
+    /// the filter's rates carry the prediction on, and a catch-up is spread
+    /// over the time since the odometry last changed rather than put on top
+    /// of what the matched poses already followed.
     pub fn add_odometry_pose(&mut self, time_ns: i64, pose: Pose2) -> Option<UpdateDiagnostics> {
+        let reading = Rigid2::from(pose);
+        let repeated = self
+            .scan_odometry
+            .replace(reading)
+            .is_some_and(|last| same_pose(&last, &reading));
+        if repeated {
+            return None;
+        }
         self.add_odometry_measurement(time_ns, pose, None)
     }
 
@@ -226,6 +244,7 @@ impl Fuser {
             return None;
         };
         let dt_ns = time_ns - t0;
+        let control = twist.is_none() && self.gyro_at(time_ns).is_none() && self.filter().is_some();
         if dt_ns < ODOM_MIN_INTERVAL_NS {
             // Too close to difference (a CARMEN log repeats the odometry on
             // its scan lines): wait for a longer baseline.
@@ -233,7 +252,6 @@ impl Fuser {
         }
         self.odom = Some((time_ns, current));
         let gyro = self.gyro_at(time_ns);
-        let control = twist.is_none() && gyro.is_none() && self.filter().is_some();
         // A mean velocity over a gap says little; an increment is exact
         // whatever the gap (aces has one of 2.95 s in which the robot moved
         // 0.38 m, beyond the scan matcher's window).
@@ -493,5 +511,34 @@ mod without_gyro {
         let p = f.pose();
         assert!((p.x - x).abs() < 1e-4 && (p.y - y).abs() < 1e-4, "{p:?}");
         assert!((p.theta - theta).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_frozen_odometry_that_catches_up_is_not_counted_twice() {
+        for kind in [FilterKind::Ukf, FilterKind::Aukf] {
+            let mut f = Fuser::new(kind, &UkfConfig::default());
+            let ms = |m: i64| m * 1_000_000;
+            f.set_pose(0, &Rigid2::from(circle(0)));
+            f.add_odometry_pose(0, circle(0));
+            for i in 1..=20 {
+                f.add_odometry_pose(ms(50 * i), circle(ms(50 * i)));
+            }
+            // From 1 s to 2 s the odometry repeats its 1 s pose while the
+            // scan matcher follows the robot; at 2.05 s it catches up.
+            for i in 21..=40 {
+                let t = ms(50 * i);
+                f.add_odometry_pose(t, circle(ms(1000)));
+                f.add_pose(t, &Rigid2::from(circle(t)));
+            }
+            f.add_odometry_pose(ms(2050), circle(ms(2050)));
+            let (p, truth) = (f.pose(), circle(ms(2050)));
+            let err = (p.x - truth.x).hypot(p.y - truth.y);
+            // Counting the catch-up again would put it 1 m (and 11°) ahead.
+            assert!(err < 0.1, "{kind:?}: {p:?} vs {truth:?}");
+            assert!(
+                normalize_angle(p.theta - truth.theta).abs() < 0.02,
+                "{kind:?}: {p:?}"
+            );
+        }
     }
 }

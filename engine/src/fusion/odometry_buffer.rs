@@ -63,9 +63,25 @@ impl OdometryBuffer {
     }
 }
 
+/// Whether two odometry poses are the same reading (up to the rounding of a
+/// yaw through a quaternion and back): odometry that has not changed.
+pub(crate) fn same_pose(a: &Rigid2, b: &Rigid2) -> bool {
+    let (dx, dy, dtheta) = xyt(&(a.inverse() * b));
+    dx.abs().max(dy.abs()).max(dtheta.abs()) < 1e-9
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn same_pose_tolerates_a_quaternion_round_trip_only() {
+        let a = rigid(1.0, 2.0, 0.3);
+        let q = crate::sensor::Quaternion::from_yaw(0.3);
+        assert!(same_pose(&a, &rigid(1.0, 2.0, q.yaw())));
+        assert!(!same_pose(&a, &rigid(1.0, 2.0, 0.3 + 1e-6)));
+        assert!(!same_pose(&a, &rigid(1.0 + 1e-6, 2.0, 0.3)));
+    }
 
     #[test]
     fn interpolates_and_extrapolates() {

@@ -320,14 +320,7 @@ impl Ukf {
 
     /// Advances the state by `dt` seconds; `gyro` is the measured yaw rate.
     pub fn predict(&mut self, dt: f64, gyro: Option<f64>) {
-        let points = self.sigma_points();
-        let moved: Vec<State> = points.iter().map(|s| process(s, dt, gyro)).collect();
-        let q = Cov::from_diagonal(&(self.q_rate * dt));
-        let (x, p) = unscented::transform(&moved, &self.weights, &q, &STATE_ANGLES);
-        self.x = x;
-        self.p = p;
-        self.sigmas = Some(moved);
-        self.since_update_s += dt;
+        self.propagate(dt, self.q_rate * dt, |s| process(s, dt, gyro));
     }
 
     /// Advances the state by a wheel odometry increment over `dt` seconds,
@@ -338,22 +331,20 @@ impl Ukf {
         if !(dt > 0.0 && increment.iter().all(|v| v.is_finite())) {
             return;
         }
-        let points = self.sigma_points();
-        let moved: Vec<State> = points
-            .iter()
-            .map(|s| process_odometry(s, dt, increment))
-            .collect();
         let mut q = self.q_rate * dt;
         let (sv, sw) = (self.r_odometry[0] * dt * dt, self.r_odometry[1] * dt * dt);
         q[0] += sv;
         q[1] += sv;
         q[2] += sw;
-        let (x, p) = unscented::transform(
-            &moved,
-            &self.weights,
-            &Cov::from_diagonal(&q),
-            &STATE_ANGLES,
-        );
+        self.propagate(dt, q, |s| process_odometry(s, dt, increment));
+    }
+
+    /// The unscented prediction: every sigma point through `model`, then
+    /// mean and covariance plus the diagonal process noise `q`.
+    fn propagate(&mut self, dt: f64, q: State, model: impl Fn(&State) -> State) {
+        let moved: Vec<State> = self.sigma_points().iter().map(model).collect();
+        let q = Cov::from_diagonal(&q);
+        let (x, p) = unscented::transform(&moved, &self.weights, &q, &STATE_ANGLES);
         self.x = x;
         self.p = p;
         self.sigmas = Some(moved);
