@@ -31,9 +31,9 @@ pub struct Extrapolator {
     /// The last two matched poses.
     poses: VecDeque<(i64, Rigid2)>,
     odometry: OdometryBuffer,
-    /// The matched pose and odometry reading of the scan where the odometry
-    /// last changed.
-    anchor: Option<(Rigid2, Rigid2)>,
+    /// Time, matched pose and odometry reading of the scan where the
+    /// odometry last changed.
+    anchor: Option<(i64, Rigid2, Rigid2)>,
     /// Gyro yaw rate samples (time, ω_z).
     gyro: VecDeque<(i64, f64)>,
 }
@@ -97,9 +97,9 @@ impl MotionModel for Extrapolator {
             self.poses.pop_front();
         }
         if let Some(reading) = self.odometry.at(time_ns)
-            && !self.anchor.is_some_and(|(_, a)| same_pose(&a, &reading))
+            && !self.anchor.is_some_and(|(_, _, a)| same_pose(&a, &reading))
         {
-            self.anchor = Some((*pose, reading));
+            self.anchor = Some((time_ns, *pose, reading));
         }
         self.odometry.trim_before(time_ns - 1_000_000_000);
     }
@@ -108,8 +108,13 @@ impl MotionModel for Extrapolator {
         let Some(&(t1, p1)) = self.poses.back() else {
             return Rigid2::identity();
         };
-        // No odometry yet at the last matched pose: it may have come since.
-        let anchor = self.anchor.or_else(|| Some((p1, self.odometry.at(t1)?)));
+        // The reading at the anchor as the buffer knows it now (odometry
+        // that came since refines an extrapolated one), else as it was; no
+        // odometry yet at the last matched pose: it may have come since.
+        let anchor = match self.anchor {
+            Some((t, pose, reading)) => Some((pose, self.odometry.at(t).unwrap_or(reading))),
+            None => self.odometry.at(t1).map(|reading| (p1, reading)),
+        };
         let from_odometry = match (anchor, self.odometry.at(time_ns)) {
             (Some((pose, a)), Some(b)) if !same_pose(&a, &b) => Some(pose * (a.inverse() * b)),
             _ => None,

@@ -130,11 +130,12 @@ impl MotionModel for FilterMotion {
         }
         let previous: Rigid2 = self.fuser.pose().into();
         let previous_heading = previous.rotation.angle();
-        // The prior at this scan: the filter advanced to its time.
-        let mut ahead = self.fuser.clone();
-        ahead.advance_to(time_ns);
-        let predicted_motion = previous.inverse() * Rigid2::from(ahead.pose());
-        let prior = ahead
+        // The prior at this scan: the filter advanced to its time (which
+        // the update would do first anyway).
+        self.fuser.advance_to(time_ns);
+        let predicted_motion = previous.inverse() * Rigid2::from(self.fuser.pose());
+        let prior = self
+            .fuser
             .filter()
             .map(|f| f.covariance().fixed_view::<3, 3>(0, 0).into_owned());
         let d = self.fuser.add_pose(time_ns, pose);

@@ -34,13 +34,17 @@ pub struct PoseGraphConfig {
     pub local_slam_pose_translation_weight: f64,
     /// Weight of consecutive local-SLAM rotation.
     pub local_slam_pose_rotation_weight: f64,
-    /// Weight of consecutive odometry translation.
+    /// Weights of the consecutive wheel odometry increment, translation
+    /// and rotation, when the motion model reports no covariance (the
+    /// extrapolator). 0 by default, unlike Cartographer's 1e5: at equal
+    /// weight with the local-SLAM pose the graph splits every step between
+    /// the wheels and the scan matcher, and the wheels are worse. The
+    /// odometry still predicts every scan match. Rotation off: aces relation
+    /// rotation 0.701° → 0.512°; translation off as well: intel ATE against
+    /// the radish-corrected log 0.167 → 0.075 m, mit-csail 0.322 → 0.302 m,
+    /// aces 0.0431 → 0.0424 m.
     pub odometry_translation_weight: f64,
-    /// Weight of consecutive odometry rotation. 0 by default, unlike
-    /// Cartographer's 1e5: at equal weight with the local-SLAM pose the
-    /// graph splits every heading change between the wheels and the scan
-    /// matcher, and wheel odometry turns worst (on aces the relation
-    /// rotation error fell from 0.701° to 0.512° without it).
+    /// See `odometry_translation_weight`.
     pub odometry_rotation_weight: f64,
     /// Huber scale of loop-closure constraints.
     pub huber_scale: f64,
@@ -59,7 +63,7 @@ impl Default for PoseGraphConfig {
             matcher_rotation_weight: 1.6e3,
             local_slam_pose_translation_weight: 1e5,
             local_slam_pose_rotation_weight: 1e5,
-            odometry_translation_weight: 1e5,
+            odometry_translation_weight: 0.0,
             odometry_rotation_weight: 0.0,
             huber_scale: 1e1,
             optimizer: OptimizerConfig {
@@ -239,10 +243,12 @@ impl PoseGraph {
                 ),
                 score: 0.0,
             });
-            if let Some(odom) = input.odometry_from_previous {
-                let information = input.motion_information.unwrap_or_else(|| {
-                    diag(w.odometry_translation_weight, w.odometry_rotation_weight)
-                });
+            let information = input
+                .motion_information
+                .unwrap_or_else(|| diag(w.odometry_translation_weight, w.odometry_rotation_weight));
+            if let Some(odom) = input.odometry_from_previous
+                && information != Matrix3::zeros()
+            {
                 self.constraints.push(GraphConstraint {
                     kind: ConstraintKind::Odometry,
                     a: Var::Node(id - 1),

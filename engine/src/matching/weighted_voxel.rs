@@ -153,12 +153,9 @@ struct Voxel {
     first: usize,
 }
 
-/// Points per voxel.
-type VoxelCounts = HashMap<(i64, i64), usize>;
-
-/// Voxel centroids, in the order of each voxel's first point, and the
-/// points per voxel.
-fn voxelize(points: &[Point2<f64>], size: f64) -> (Vec<Point2<f64>>, VoxelCounts) {
+/// Voxel centroids with their point counts, in the order of each voxel's
+/// first point (beam order).
+fn voxelize(points: &[Point2<f64>], size: f64) -> Vec<(Point2<f64>, usize)> {
     let mut voxels: HashMap<(i64, i64), Voxel> = HashMap::with_capacity(points.len());
     for (i, p) in points.iter().enumerate() {
         let v = voxels.entry(voxel_key(p, size)).or_insert(Voxel {
@@ -169,11 +166,12 @@ fn voxelize(points: &[Point2<f64>], size: f64) -> (Vec<Point2<f64>>, VoxelCounts
         v.sum.coords += p.coords;
         v.count += 1;
     }
-    let counts: VoxelCounts = voxels.iter().map(|(k, v)| (*k, v.count)).collect();
     let mut ordered: Vec<&Voxel> = voxels.values().collect();
     ordered.sort_unstable_by_key(|v| v.first);
-    let centroids = ordered.iter().map(|v| v.sum / v.count as f64).collect();
-    (centroids, counts)
+    ordered
+        .iter()
+        .map(|v| (v.sum / v.count as f64, v.count))
+        .collect()
 }
 
 /// The median angle between consecutive points seen from the origin (the
@@ -229,7 +227,8 @@ pub fn weighted_voxel_filter(
     prediction: &Rigid2,
     cfg: &WeightedVoxelConfig,
 ) -> (WeightedPoints, usize) {
-    let (centroids, counts) = voxelize(points, cfg.voxel_size);
+    let (centroids, counts): (Vec<Point2<f64>>, Vec<usize>) =
+        voxelize(points, cfg.voxel_size).into_iter().unzip();
     let voxels = centroids.len();
     let spacing = angular_spacing(points);
     let mut unknown = Vec::with_capacity(voxels);
@@ -237,7 +236,7 @@ pub fn weighted_voxel_filter(
         .iter()
         .enumerate()
         .map(|(i, c)| {
-            let own = counts[&voxel_key(c, cfg.voxel_size)];
+            let own = counts[i];
             // Neighbours are the centroids before and after in beam order
             // within reach of this one: two voxels, or two beam spacings at
             // its range (a far wall's returns are further apart than any
@@ -347,10 +346,11 @@ mod tests {
             Point2::new(0.03, 0.03),
             Point2::new(0.5, 0.5),
         ];
-        let (c, counts) = voxelize(&pts, 0.05);
-        assert_eq!(c.len(), 2);
-        assert!((c[0] - Point2::new(0.02, 0.02)).norm() < 1e-12);
-        assert_eq!((counts[&(0, 0)], counts[&(10, 10)]), (2, 1));
+        let v = voxelize(&pts, 0.05);
+        assert_eq!(v.len(), 2);
+        assert!((v[0].0 - Point2::new(0.02, 0.02)).norm() < 1e-12);
+        assert!((v[1].0 - Point2::new(0.5, 0.5)).norm() < 1e-12);
+        assert_eq!((v[0].1, v[1].1), (2, 1));
     }
 
     #[test]
