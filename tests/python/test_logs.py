@@ -186,3 +186,14 @@ def test_bad_input_is_a_clear_error(mapwright, tmp_path):
     assert proc.returncode != 0
     assert "ROS 1 bag" in proc.stderr and "byte 13" in proc.stderr, proc.stderr
     assert "panicked" not in proc.stderr
+
+
+def test_a_log_given_as_a_tum_reference_asks_for_the_original(data, mapwright, tmp_path):
+    traj = tmp_path / "t.tum"
+    traj.write_text("1.0 0 0 0 0 0 0 1\n2.0 1 0 0 0 0 0 1\n")
+    corrected = data / "radish-corrected" / "csail-corrected.log.gz"
+    proc = mapwright("eval", traj, "--reference", corrected, check=False)
+    assert proc.returncode != 0
+    assert "is a log, not a TUM trajectory" in proc.stderr and "--original" in proc.stderr, proc.stderr
+    proc = mapwright("eval", traj, "--reference", traj)
+    assert "ATE: RMSE 0.0000 m" in proc.stdout, proc.stdout

@@ -84,9 +84,23 @@ pub fn load_reference(
             )?)
         }
         None => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("cannot read {}", path.display()))?;
-            trajectory::read_tum(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+            let tum = std::fs::read_to_string(path)
+                .map_err(anyhow::Error::from)
+                .and_then(|text| trajectory::read_tum(&text).map_err(|e| anyhow::anyhow!(e)));
+            tum.map_err(|e| {
+                if open_log(path).is_ok() {
+                    anyhow::anyhow!(
+                        "{} is a log, not a TUM trajectory: for a corrected log give \
+                         --original, the raw log the trajectory was computed from",
+                        path.display()
+                    )
+                } else {
+                    e.context(format!(
+                        "cannot read {} as a TUM trajectory",
+                        path.display()
+                    ))
+                }
+            })
         }
     }
 }
