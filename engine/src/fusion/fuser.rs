@@ -86,8 +86,8 @@ pub struct Fuser {
     accel_sum: [f64; 3],
     /// Last odometry pose.
     odom: Option<(i64, Rigid2)>,
-    /// Last odometry pose a scan carried, and when it changed to it.
-    scan_odometry: Option<(i64, Rigid2)>,
+    /// Last odometry pose a scan carried.
+    scan_odometry: Option<Rigid2>,
     /// The filter's pose is relative to this one (see [`Ukf::rebase`]).
     anchor: Rigid2,
     /// Whether an odometry message has set the odometry noise.
@@ -212,24 +212,19 @@ impl Fuser {
     /// Feeds the wheel odometry pose a scan carries (differenced into speed
     /// and yaw rate); returns the filter's update diagnostics.
     ///
-    /// The same pose as the previous scan's, within a second of its last
-    /// change, says nothing — the odometry lags (mit-csail's B21 repeats one
-    /// pose through the 1 s of an in-place turn, then catches up 85° at
-    /// once; see `Extrapolator`) — and is skipped: the filter's rates carry
-    /// the prediction on, and the catch-up is spread over the time since the
-    /// last change instead of put on top of what the matched poses already
-    /// followed. Unchanged for longer, the pose is used: the robot stood, or
-    /// the log dropped data (intel's tail drops 2–3 s every 4 s, and the
-    /// motion of the gap must follow it, not be spread thin across it).
+    /// The same pose as the previous scan's says nothing — the robot
+    /// stands, or the odometry lags (see `Extrapolator`) — and is skipped:
+    /// the filter's rates carry the prediction on, and a catch-up is spread
+    /// over the time since the odometry last changed rather than put on top
+    /// of what the matched poses already followed.
     pub fn add_odometry_pose(&mut self, time_ns: i64, pose: Pose2) -> Option<UpdateDiagnostics> {
         let reading = Rigid2::from(pose);
-        match self.scan_odometry {
-            Some((changed, last)) if same_pose(&last, &reading) => {
-                if time_ns - changed <= ODOM_GAP_NS {
-                    return None;
-                }
-            }
-            _ => self.scan_odometry = Some((time_ns, reading)),
+        let repeated = self
+            .scan_odometry
+            .replace(reading)
+            .is_some_and(|last| same_pose(&last, &reading));
+        if repeated {
+            return None;
         }
         self.add_odometry_measurement(time_ns, pose, None)
     }
@@ -542,34 +537,6 @@ mod without_gyro {
             assert!(err < 0.1, "{kind:?}: {p:?} vs {truth:?}");
             assert!(
                 normalize_angle(p.theta - truth.theta).abs() < 0.02,
-                "{kind:?}: {p:?}"
-            );
-        }
-    }
-
-    #[test]
-    fn the_motion_over_a_dropped_stretch_of_log_follows_it() {
-        for kind in [FilterKind::Ukf, FilterKind::Aukf] {
-            let mut f = Fuser::new(kind, &UkfConfig::default());
-            let ms = |m: i64| m * 1_000_000;
-            let at = |x: f64| Pose2 {
-                x,
-                y: 0.0,
-                theta: 0.0,
-            };
-            f.set_pose(0, &Rigid2::identity());
-            for i in 0..=10 {
-                f.add_odometry_pose(ms(100 * i), at(0.0));
-                f.add_pose(ms(100 * i), &Rigid2::identity());
-            }
-            // 2.5 s of log dropped while the robot drove 2 m: the first scan
-            // after it still carries the old pose, the next one the new.
-            f.add_odometry_pose(ms(3500), at(0.0));
-            f.add_pose(ms(3500), &Rigid2::identity());
-            f.add_odometry_pose(ms(3550), at(2.0));
-            let p = f.pose();
-            assert!(
-                (p.x - 2.0).abs() < 0.05 && p.y.abs() < 0.01,
                 "{kind:?}: {p:?}"
             );
         }
