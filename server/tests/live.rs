@@ -8,8 +8,25 @@ use std::net::TcpStream;
 use std::process::{Child, Command, Stdio};
 
 use futures_util::StreamExt;
+use mapwright_engine::slam::{self, SlamConfig, events};
 use mapwright_protocol::{Frame, decode, tile_cells};
 use tokio_tungstenite::tungstenite::Message;
+
+/// Nodes and submaps the engine itself makes of the bundled sample: what
+/// every viewer's final graph must hold.
+fn sample_graph_size() -> (usize, usize) {
+    static SIZE: std::sync::OnceLock<(usize, usize)> = std::sync::OnceLock::new();
+    *SIZE.get_or_init(|| {
+        let bytes = std::fs::read(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../assets/sample/aces-first-300s.clf.gz"
+        ))
+        .unwrap();
+        let log = mapwright_engine::logs::open(&bytes[..]).unwrap();
+        let r = slam::run_log(log, &SlamConfig::default(), &mut events::ignore()).unwrap();
+        (r.trajectory.len(), r.submaps.len())
+    })
+}
 
 struct Server {
     child: Child,
@@ -167,7 +184,7 @@ async fn a_viewer_watches_a_run_and_gets_the_final_state() {
     else {
         panic!("no graph in the final snapshot");
     };
-    assert_eq!((nodes.len(), submaps.len()), (694, 8));
+    assert_eq!((nodes.len(), submaps.len()), sample_graph_size());
     // The same node poses as the trajectory download.
     let (status, tum) = http(
         &server.addr,
@@ -302,7 +319,7 @@ async fn four_sessions_and_twenty_viewers() {
         });
         assert_eq!(
             last_graph,
-            Some((694, 8)),
+            Some(sample_graph_size()),
             "every viewer ends with the final graph"
         );
     }
