@@ -244,7 +244,6 @@ impl Fuser {
             return None;
         };
         let dt_ns = time_ns - t0;
-        let control = twist.is_none() && self.gyro_at(time_ns).is_none() && self.filter().is_some();
         if dt_ns < ODOM_MIN_INTERVAL_NS {
             // Too close to difference (a CARMEN log repeats the odometry on
             // its scan lines): wait for a longer baseline.
@@ -252,6 +251,7 @@ impl Fuser {
         }
         self.odom = Some((time_ns, current));
         let gyro = self.gyro_at(time_ns);
+        let control = twist.is_none() && gyro.is_none() && self.filter().is_some();
         // A mean velocity over a gap says little; an increment is exact
         // whatever the gap (aces has one of 2.95 s in which the robot moved
         // 0.38 m, beyond the scan matcher's window).
