@@ -84,8 +84,11 @@ pub struct Fuser {
     gyro: Option<(i64, f64)>,
     /// Sum of accelerometer readings: its direction is "up".
     accel_sum: [f64; 3],
-    /// Last odometry pose.
+    /// The odometry pose velocities are differenced from (at least
+    /// `ODOM_MIN_INTERVAL_NS` old once replaced).
     odom: Option<(i64, Rigid2)>,
+    /// The last odometry pose, when it is the control input.
+    control_odom: Option<(i64, Rigid2)>,
     /// Last odometry pose a scan carried.
     scan_odometry: Option<Rigid2>,
     /// The filter's pose is relative to this one (see [`Ukf::rebase`]).
@@ -116,6 +119,7 @@ impl Fuser {
             gyro: None,
             accel_sum: [0.0; 3],
             odom: None,
+            control_odom: None,
             anchor: Rigid2::identity(),
             odometry_noise_set: false,
             scan_odometry: None,
@@ -239,6 +243,11 @@ impl Fuser {
             return None;
         }
         let current: Rigid2 = pose.into();
+        let gyro = self.gyro_at(time_ns);
+        if twist.is_none() && gyro.is_none() && self.filter().is_some() {
+            self.add_odometry_control(time_ns, current);
+            return None;
+        }
         let Some((t0, p0)) = self.odom else {
             self.odom = Some((time_ns, current));
             return None;
@@ -250,16 +259,12 @@ impl Fuser {
             return None;
         }
         self.odom = Some((time_ns, current));
-        let gyro = self.gyro_at(time_ns);
-        let control = twist.is_none() && gyro.is_none() && self.filter().is_some();
-        // A mean velocity over a gap says little; an increment is exact
-        // whatever the gap (aces has one of 2.95 s in which the robot moved
-        // 0.38 m, beyond the scan matcher's window).
-        if dt_ns > ODOM_GAP_NS && !control {
+        // A mean velocity over a gap says little.
+        if dt_ns > ODOM_GAP_NS {
             return None;
         }
         let dt = dt_ns as f64 * 1e-9;
-        let (dx, dy, dtheta) = xyt(&(p0.inverse() * current));
+        let (dx, _, dtheta) = xyt(&(p0.inverse() * current));
         // A twist is the velocity now: predict to now, then update. A
         // differenced pose is the mean velocity over [t0, now]: update the
         // velocity first, so the prediction to now rides on it instead of
@@ -282,19 +287,6 @@ impl Fuser {
                 }
                 None
             }
-            Estimator::Filter(f) if control => {
-                // No gyro drives the prediction: the odometry does, as the
-                // extrapolator's would. The part of the interval the filter
-                // has already predicted (with the previous rates) is left.
-                let from = self.time_ns.map_or(t0, |t| t.max(t0));
-                let left = (time_ns - from) as f64 / dt_ns as f64;
-                if left > 0.0 {
-                    f.predict_odometry(dt * left, [dx * left, dy * left, dtheta * left]);
-                    self.time_ns = Some(time_ns);
-                }
-                self.rebase_unless_absolute();
-                None
-            }
             Estimator::Filter(f) => {
                 let (v, w) = twist.unwrap_or((dx / dt, dtheta / dt));
                 let d = f.update_odometry(v, w);
@@ -303,6 +295,47 @@ impl Fuser {
                 d
             }
         }
+    }
+
+    /// No gyro drives the filter's prediction: the odometry does, as the
+    /// extrapolator's would. Every reading's increment is applied, however
+    /// close to the previous one, so the pose follows the odometry exactly;
+    /// the speed and yaw rate the filter extrapolates with are differenced
+    /// over at least `ODOM_MIN_INTERVAL_NS`. (A log written in bursts —
+    /// intel's after each gap — stamps a turn's readings 0.1 ms apart: a
+    /// rate from those would be tens of rad/s.)
+    fn add_odometry_control(&mut self, time_ns: i64, current: Rigid2) {
+        let measured = match self.odom {
+            Some((t0, _)) if time_ns - t0 < ODOM_MIN_INTERVAL_NS => None,
+            base => {
+                self.odom = Some((time_ns, current));
+                base.map(|(t0, p0)| {
+                    let dt = (time_ns - t0) as f64 * 1e-9;
+                    let (dx, _, dtheta) = xyt(&(p0.inverse() * current));
+                    (dt, [dx / dt, dtheta / dt])
+                })
+            }
+        };
+        let Some((t1, p1)) = self.control_odom.replace((time_ns, current)) else {
+            return;
+        };
+        let dt_ns = time_ns - t1;
+        if dt_ns <= 0 {
+            return;
+        }
+        // The part of the interval the filter has already predicted (with
+        // the previous rates) is left out.
+        let from = self.time_ns.map_or(t1, |t| t.max(t1));
+        let left = (time_ns - from) as f64 / dt_ns as f64;
+        let (dx, dy, dtheta) = xyt(&(p1.inverse() * current));
+        if let Estimator::Filter(f) = &mut self.estimator
+            && left > 0.0
+        {
+            let dt = dt_ns as f64 * 1e-9;
+            f.predict_odometry(dt * left, [dx * left, dy * left, dtheta * left], measured);
+            self.time_ns = Some(time_ns);
+        }
+        self.rebase_unless_absolute();
     }
 
     /// Dead reckoning (no absolute pose yet) moves the filter's origin to
@@ -511,6 +544,34 @@ mod without_gyro {
         let p = f.pose();
         assert!((p.x - x).abs() < 1e-4 && (p.y - y).abs() < 1e-4, "{p:?}");
         assert!((p.theta - theta).abs() < 1e-6);
+    }
+
+    #[test]
+    fn odometry_logged_in_a_burst_is_followed_and_not_extrapolated() {
+        // As in intel after each gap: the robot turns 0.5 rad in place
+        // while nothing is logged, then the turn's readings arrive stamped
+        // 0.1 ms apart. The pose must follow them to the end of the turn,
+        // and the prediction 0.1 s on must not ride a rate of 250 rad/s.
+        let ms = |m: f64| (m * 1e6) as i64;
+        let turn = |a: f64| Pose2 {
+            x: 0.0,
+            y: 0.0,
+            theta: a,
+        };
+        for kind in [FilterKind::Ukf, FilterKind::Aukf] {
+            let mut f = Fuser::new(kind, &UkfConfig::default());
+            f.set_pose(0, &Rigid2::identity());
+            for i in 0..=20 {
+                f.add_odometry_pose(ms(50.0 * f64::from(i)), turn(0.0));
+            }
+            for i in 1..=20 {
+                f.add_odometry_pose(ms(3000.0 + 0.1 * f64::from(i)), turn(0.025 * f64::from(i)));
+            }
+            let end = f.pose();
+            assert!((end.theta - 0.5).abs() < 1e-6, "{kind:?}: {end:?}");
+            let ahead = f.pose_at(ms(3100.0));
+            assert!((ahead.theta - 0.5).abs() < 0.05, "{kind:?}: {ahead:?}");
+        }
     }
 
     #[test]

@@ -219,17 +219,18 @@ pub fn process(s: &State, dt: f64, gyro: Option<f64>) -> State {
 }
 
 /// The process model driven by a wheel odometry increment `(dx, dy,
-/// dtheta)` in the robot's frame over `dt` seconds: the pose is composed
-/// with it and the speed and yaw rate become its rates. Used when there is
-/// no gyro to drive the prediction.
-pub fn process_odometry(s: &State, dt: f64, [dx, dy, dtheta]: [f64; 3]) -> State {
+/// dtheta)` in the robot's frame: the pose is composed with it and, when
+/// given, `rates` (forward speed, yaw rate) replace the state's. Used when
+/// there is no gyro to drive the prediction.
+pub fn process_odometry(s: &State, [dx, dy, dtheta]: [f64; 3], rates: Option<[f64; 2]>) -> State {
     let (sin, cos) = s[2].sin_cos();
+    let [v, omega] = rates.unwrap_or([s[3], s[4]]);
     State::from([
         s[0] + dx * cos - dy * sin,
         s[1] + dx * sin + dy * cos,
         s[2] + dtheta,
-        dx / dt,
-        dtheta / dt,
+        v,
+        omega,
         s[5],
     ])
 }
@@ -324,19 +325,33 @@ impl Ukf {
     }
 
     /// Advances the state by a wheel odometry increment over `dt` seconds,
-    /// the odometry as the control input (a robot without an IMU). Its
-    /// noise is the odometry's speed and yaw-rate noise integrated over
-    /// `dt`, added to the position and heading on top of Φ·dt.
-    pub fn predict_odometry(&mut self, dt: f64, increment: [f64; 3]) {
-        if !(dt > 0.0 && increment.iter().all(|v| v.is_finite())) {
+    /// the odometry as the control input (a robot without an IMU).
+    /// `measured`, when the speed and yaw rate were just differenced over an
+    /// interval, is that interval (s) and the rates, which replace the
+    /// state's; the odometry's speed and yaw-rate noise integrated over the
+    /// interval is then added to the position and heading, on top of Φ·dt.
+    /// (Once per interval, so the noise does not depend on how finely the
+    /// odometry's readings split it.)
+    pub fn predict_odometry(
+        &mut self,
+        dt: f64,
+        increment: [f64; 3],
+        measured: Option<(f64, [f64; 2])>,
+    ) {
+        let finite = increment.iter().all(|v| v.is_finite())
+            && measured.is_none_or(|(i, r)| i > 0.0 && r.iter().all(|v| v.is_finite()));
+        if !(dt > 0.0 && finite) {
             return;
         }
         let mut q = self.q_rate * dt;
-        let (sv, sw) = (self.r_odometry[0] * dt * dt, self.r_odometry[1] * dt * dt);
-        q[0] += sv;
-        q[1] += sv;
-        q[2] += sw;
-        self.propagate(dt, q, |s| process_odometry(s, dt, increment));
+        if let Some((interval, _)) = measured {
+            let i2 = interval * interval;
+            q[0] += self.r_odometry[0] * i2;
+            q[1] += self.r_odometry[0] * i2;
+            q[2] += self.r_odometry[1] * i2;
+        }
+        let rates = measured.map(|(_, r)| r);
+        self.propagate(dt, q, |s| process_odometry(s, increment, rates));
     }
 
     /// The unscented prediction: every sigma point through `model`, then
