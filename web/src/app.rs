@@ -8,6 +8,14 @@ use egui_plot::{HLine, Legend, Line, Plot, PlotPoints};
 use crate::map_view::{Drawn, MapView};
 use crate::model::{LiveMap, SessionRow};
 
+/// A panel's frame without its fill: the canvas's clear colour is the
+/// panels' background. On a software rasteriser (WebGL2 on SwiftShader)
+/// egui's shader costs ~50 ns a pixel, so a fill over the window is ~50 ms
+/// a frame at 1280×800, and the map view draws its own background.
+fn unfilled_panel(style: &egui::Style) -> egui::Frame {
+    egui::Frame::side_top_panel(style).fill(Color32::TRANSPARENT)
+}
+
 /// What the server sent.
 #[derive(Debug)]
 pub enum Incoming {
@@ -178,6 +186,17 @@ impl App {
         .to_string()
     }
 
+    /// Draws the map's submaps with `painter` (the browser's GPU layer).
+    pub fn set_layer_painter(&mut self, painter: Box<dyn crate::map_view::LayerPainter>) {
+        self.view.set_layer_painter(painter);
+    }
+
+    /// The colour the canvas is cleared to: the panels' (which are not
+    /// filled, see [`unfilled_panel`]).
+    pub fn clear_color(&self, visuals: &egui::Visuals) -> Color32 {
+        visuals.panel_fill
+    }
+
     /// One frame of the UI.
     pub fn ui(&mut self, ui: &mut egui::Ui) {
         let now = self.backend.now_s();
@@ -206,15 +225,19 @@ impl App {
         }
         self.top_bar(ui);
         egui::Panel::left("sessions")
+            .frame(unfilled_panel(ui.style()))
             .min_size(260.0)
             .show(ui, |ui| {
                 self.rects.sessions = rect4(ui.max_rect());
                 self.session_list(ui);
             });
         if self.selected.is_some() {
-            egui::Panel::bottom("timeline").show(ui, |ui| self.timeline(ui));
+            egui::Panel::bottom("timeline")
+                .frame(unfilled_panel(ui.style()))
+                .show(ui, |ui| self.timeline(ui));
         }
-        egui::CentralPanel::default().show(ui, |ui| {
+        let central = egui::Frame::central_panel(ui.style()).fill(Color32::TRANSPARENT);
+        egui::CentralPanel::default().frame(central).show(ui, |ui| {
             if self.selected.is_none() {
                 ui.centered_and_justified(|ui| {
                     ui.label("Select a session, or upload a log (ROS 2 MCAP, ROS 1 bag, CARMEN).");
@@ -261,49 +284,53 @@ impl App {
     }
 
     fn top_bar(&mut self, ui: &mut egui::Ui) {
-        egui::Panel::top("top").show(ui, |ui| {
-            ui.horizontal(|ui| {
-                ui.heading("Mapwright");
-                ui.separator();
-                egui::ComboBox::from_id_salt("mode")
-                    .selected_text(self.mode.clone())
-                    .show_ui(ui, |ui| {
-                        for m in ["baseline", "improved"] {
-                            ui.selectable_value(&mut self.mode, m.to_string(), m);
-                        }
-                    });
-                let upload = ui.button("Upload log…");
-                self.rects.upload = rect4(upload.rect);
-                if upload.clicked() {
-                    self.backend.pick_and_upload(&self.mode);
-                }
-                if let Some(u) = self.backend.upload() {
-                    match &u.error {
-                        Some(e) => {
-                            ui.colored_label(Color32::RED, format!("{}: {e}", u.name));
-                        }
-                        None => {
-                            let f = if u.total > 0.0 {
-                                (u.sent / u.total) as f32
-                            } else {
-                                0.0
-                            };
-                            ui.add(egui::ProgressBar::new(f).desired_width(160.0).text(format!(
-                                "{} {:.0}%",
-                                u.name,
-                                100.0 * f
-                            )));
+        egui::Panel::top("top")
+            .frame(unfilled_panel(ui.style()))
+            .show(ui, |ui| {
+                ui.horizontal(|ui| {
+                    ui.heading("Mapwright");
+                    ui.separator();
+                    egui::ComboBox::from_id_salt("mode")
+                        .selected_text(self.mode.clone())
+                        .show_ui(ui, |ui| {
+                            for m in ["baseline", "improved"] {
+                                ui.selectable_value(&mut self.mode, m.to_string(), m);
+                            }
+                        });
+                    let upload = ui.button("Upload log…");
+                    self.rects.upload = rect4(upload.rect);
+                    if upload.clicked() {
+                        self.backend.pick_and_upload(&self.mode);
+                    }
+                    if let Some(u) = self.backend.upload() {
+                        match &u.error {
+                            Some(e) => {
+                                ui.colored_label(Color32::RED, format!("{}: {e}", u.name));
+                            }
+                            None => {
+                                let f = if u.total > 0.0 {
+                                    (u.sent / u.total) as f32
+                                } else {
+                                    0.0
+                                };
+                                ui.add(
+                                    egui::ProgressBar::new(f).desired_width(160.0).text(format!(
+                                        "{} {:.0}%",
+                                        u.name,
+                                        100.0 * f
+                                    )),
+                                );
+                            }
                         }
                     }
-                }
-                ui.separator();
-                let d = ui.toggle_value(&mut self.show_diagnostics, "Diagnostics");
-                self.rects.diagnostics_button = rect4(d.rect);
-                if let Some(e) = &self.error {
-                    ui.colored_label(Color32::RED, e);
-                }
+                    ui.separator();
+                    let d = ui.toggle_value(&mut self.show_diagnostics, "Diagnostics");
+                    self.rects.diagnostics_button = rect4(d.rect);
+                    if let Some(e) = &self.error {
+                        ui.colored_label(Color32::RED, e);
+                    }
+                });
             });
-        });
     }
 
     fn session_list(&mut self, ui: &mut egui::Ui) {

@@ -8,6 +8,8 @@
 //!   trajectory, loop closures, the robot; pan, zoom, rotate, scale bar;
 //! - [`app`] — the panels: sessions, upload, map, timeline, diagnostics,
 //!   downloads, behind a [`app::Backend`] so the UI runs natively in tests;
+//! - `gpu_layers` (WASM only) — the submaps drawn by wgpu with a shader
+//!   of their own, far cheaper than egui's on a software rasteriser;
 //! - `web` (WASM only) — the browser backend (fetch, WebSocket, the page's
 //!   file input) and `window.mapwright_state()`, the test hook.
 
@@ -15,5 +17,7 @@ pub mod app;
 pub mod map_view;
 pub mod model;
 
+#[cfg(target_arch = "wasm32")]
+mod gpu_layers;
 #[cfg(target_arch = "wasm32")]
 mod web;

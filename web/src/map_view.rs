@@ -54,7 +54,7 @@ pub struct MapView {
     pub follow: bool,
     /// Layers shown.
     pub layers: Layers,
-    textures: HashMap<u32, (u64, TextureHandle)>,
+    layer_painter: Box<dyn LayerPainter>,
     /// Show nodes up to this index only (the timeline), all if `None`.
     pub until_node: Option<usize>,
 }
@@ -68,11 +68,14 @@ impl Default for MapView {
             auto_fit: true,
             follow: false,
             layers: Layers::default(),
-            textures: HashMap::new(),
+            layer_painter: Box::new(MeshLayers::default()),
             until_node: None,
         }
     }
 }
+
+/// The colour behind the submaps, where nothing is known.
+pub const BACKGROUND: Color32 = Color32::from_gray(128);
 
 /// Cells stay crisp when zoomed in; zoomed out, neighbours blend so thin
 /// walls do not vanish between sampled texels.
@@ -82,31 +85,42 @@ const TEXTURE: TextureOptions = TextureOptions {
     ..TextureOptions::NEAREST
 };
 
+/// The grey level a cell is drawn with (occupied dark), `None` where
+/// nothing is known.
+pub fn cell_shade(v: u8) -> Option<u8> {
+    (v != 0).then(|| {
+        let p = f32::from(v - 1) / 254.0;
+        (255.0 * (1.0 - p)).round() as u8
+    })
+}
+
 /// A submap's cells as an image: unknown transparent, else grey by
-/// probability (occupied dark).
+/// probability.
 fn image(s: &Submap) -> egui::ColorImage {
     let pixels = s
         .cells
         .iter()
-        .map(|&v| {
-            if v == 0 {
-                Color32::TRANSPARENT
-            } else {
-                let p = f32::from(v - 1) / 254.0;
-                Color32::from_gray((255.0 * (1.0 - p)).round() as u8)
-            }
-        })
+        .map(|&v| cell_shade(v).map_or(Color32::TRANSPARENT, Color32::from_gray))
         .collect();
     egui::ColorImage::new([s.tile.width as usize, s.tile.height as usize], pixels)
 }
 
 impl MapView {
+    /// Draws the submaps with `painter` instead of egui meshes (the web
+    /// app's GPU layer).
+    pub fn set_layer_painter(&mut self, painter: Box<dyn LayerPainter>) {
+        self.layer_painter = painter;
+    }
+
     /// Forgets the textures and the view (another session was opened).
     pub fn reset(&mut self) {
-        *self = Self {
-            layers: self.layers,
-            ..Self::default()
-        };
+        self.center = [0.0, 0.0];
+        self.scale = 20.0;
+        self.rotation = 0.0;
+        self.auto_fit = true;
+        self.follow = false;
+        self.until_node = None;
+        self.layer_painter.forget();
     }
 
     fn to_screen(&self, rect: Rect, p: [f64; 2]) -> Pos2 {
@@ -182,55 +196,54 @@ impl MapView {
             self.center = [p.x, p.y];
         }
         let painter = ui.painter_at(rect);
-        painter.rect_filled(rect, 0.0, Color32::from_gray(128));
         let mut drawn = Drawn::default();
-        if self.layers.submaps {
-            for s in map.submaps.values() {
-                let texture = self.texture(ui.ctx(), s);
-                let corners = submap_corners(&s.tile).map(|c| self.to_screen(rect, c));
-                let mut mesh = Mesh::with_texture(texture);
-                // Cell row 0 is the grid's bottom row and the image's first.
-                let uvs = [
-                    Pos2::new(0.0, 0.0),
-                    Pos2::new(1.0, 0.0),
-                    Pos2::new(1.0, 1.0),
-                    Pos2::new(0.0, 1.0),
-                ];
-                for (p, uv) in corners.iter().zip(uvs) {
-                    mesh.vertices.push(egui::epaint::Vertex {
-                        pos: *p,
-                        uv,
-                        color: Color32::WHITE,
-                    });
-                }
-                mesh.add_triangle(0, 1, 2);
-                mesh.add_triangle(0, 2, 3);
-                painter.add(Shape::mesh(mesh));
-                drawn.submaps += 1;
-            }
-        }
+        let quads: Vec<(&Submap, [Pos2; 4])> = if self.layers.submaps {
+            map.submaps
+                .values()
+                .map(|s| (s, submap_corners(&s.tile).map(|c| self.to_screen(rect, c))))
+                .collect()
+        } else {
+            Vec::new()
+        };
+        drawn.submaps = quads.len();
         let points: Vec<Pos2> = nodes
             .iter()
             .map(|(_, p)| self.to_screen(rect, [p.x, p.y]))
             .collect();
+        let mut lines = Vec::new();
         if self.layers.loop_closures {
-            let stroke = Stroke::new(1.0, Color32::from_rgb(230, 160, 0));
+            let mut segments = Vec::with_capacity(2 * map.loop_closures.len());
             for &(node, submap) in &map.loop_closures {
                 let (Some(a), Some(s)) = (points.get(node as usize), map.submaps.get(&submap))
                 else {
                     continue;
                 };
                 let l = s.tile.local_pose;
-                let b = self.to_screen(rect, to_world(&s.tile, [l.x, l.y]));
-                painter.line_segment([*a, b], stroke);
+                segments.push(*a);
+                segments.push(self.to_screen(rect, to_world(&s.tile, [l.x, l.y])));
             }
+            lines.push(Lines {
+                points: segments,
+                strip: false,
+                stroke: Stroke::new(1.0, Color32::from_rgb(230, 160, 0)),
+            });
         }
         if self.layers.trajectory && points.len() > 1 {
-            painter.add(Shape::line(
-                points.clone(),
-                Stroke::new(1.5, Color32::from_rgb(30, 110, 230)),
-            ));
+            lines.push(Lines {
+                points: points.clone(),
+                strip: true,
+                stroke: Stroke::new(1.5, Color32::from_rgb(30, 110, 230)),
+            });
         }
+        self.layer_painter.paint(
+            ui.ctx(),
+            &painter,
+            rect,
+            &LayerContent {
+                submaps: quads,
+                lines,
+            },
+        );
         if self.layers.nodes {
             for p in &points {
                 painter.circle_filled(*p, 1.5, Color32::from_rgb(20, 60, 160));
@@ -277,7 +290,52 @@ impl MapView {
             Color32::BLACK,
         );
     }
+}
 
+/// Lines in screen points: a polyline (`strip`) or pairs of end points.
+pub struct Lines {
+    /// The points.
+    pub points: Vec<Pos2>,
+    /// A polyline through them, else one segment per pair.
+    pub strip: bool,
+    /// Colour and width (a GPU painter may draw 1-pixel lines).
+    pub stroke: Stroke,
+}
+
+/// What a [`LayerPainter`] draws, bottom to top.
+pub struct LayerContent<'a> {
+    /// Each submap with the screen quad of its corners (the grid's
+    /// bottom-left, bottom-right, top-right, top-left).
+    pub submaps: Vec<(&'a Submap, [Pos2; 4])>,
+    /// Loop closures, the trajectory.
+    pub lines: Vec<Lines>,
+}
+
+/// Draws the view's heavy layers: the background ([`BACKGROUND`]), the
+/// submaps as textured quads and the lines. A submap's
+/// [`Submap::version`] says when its cells changed; a painter keeps its
+/// textures in step with it.
+pub trait LayerPainter {
+    /// Fills `rect` and draws `layers` in it.
+    fn paint(
+        &mut self,
+        ctx: &egui::Context,
+        painter: &egui::Painter,
+        rect: Rect,
+        layers: &LayerContent<'_>,
+    );
+
+    /// Forgets every texture (another session was opened).
+    fn forget(&mut self);
+}
+
+/// The portable painter: egui textures and meshes.
+#[derive(Default)]
+pub struct MeshLayers {
+    textures: HashMap<u32, (u64, TextureHandle)>,
+}
+
+impl MeshLayers {
     fn texture(&mut self, ctx: &egui::Context, s: &Submap) -> egui::TextureId {
         let id = s.tile.id;
         match self.textures.get_mut(&id) {
@@ -294,5 +352,50 @@ impl MapView {
                 tid
             }
         }
+    }
+}
+
+impl LayerPainter for MeshLayers {
+    fn paint(
+        &mut self,
+        ctx: &egui::Context,
+        painter: &egui::Painter,
+        rect: Rect,
+        layers: &LayerContent<'_>,
+    ) {
+        painter.rect_filled(rect, 0.0, BACKGROUND);
+        // Cell row 0 is the grid's bottom row and the image's first.
+        let uvs = [
+            Pos2::new(0.0, 0.0),
+            Pos2::new(1.0, 0.0),
+            Pos2::new(1.0, 1.0),
+            Pos2::new(0.0, 1.0),
+        ];
+        for (s, corners) in &layers.submaps {
+            let mut mesh = Mesh::with_texture(self.texture(ctx, s));
+            for (p, uv) in corners.iter().zip(uvs) {
+                mesh.vertices.push(egui::epaint::Vertex {
+                    pos: *p,
+                    uv,
+                    color: Color32::WHITE,
+                });
+            }
+            mesh.add_triangle(0, 1, 2);
+            mesh.add_triangle(0, 2, 3);
+            painter.add(Shape::mesh(mesh));
+        }
+        for l in &layers.lines {
+            if l.strip {
+                painter.add(Shape::line(l.points.clone(), l.stroke));
+            } else {
+                for pair in l.points.chunks_exact(2) {
+                    painter.line_segment([pair[0], pair[1]], l.stroke);
+                }
+            }
+        }
+    }
+
+    fn forget(&mut self) {
+        self.textures.clear();
     }
 }

@@ -9,6 +9,7 @@ use wasm_bindgen::JsCast;
 use wasm_bindgen::prelude::*;
 
 use crate::app::{App, Backend, Incoming, UploadStatus};
+use crate::gpu_layers::GpuLayers;
 use crate::model::SessionList;
 
 thread_local! {
@@ -203,6 +204,10 @@ impl eframe::App for WebApp {
     fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
         self.0.ui(ui);
     }
+
+    fn clear_color(&self, visuals: &egui::Visuals) -> [f32; 4] {
+        self.0.clear_color(visuals).to_normalized_gamma_f32()
+    }
 }
 
 /// eframe's options: dithering off, since on a software rasteriser
@@ -235,10 +240,11 @@ pub fn start(canvas_id: &str) -> Result<(), JsValue> {
                         live: None,
                         fetching: Arc::default(),
                     };
-                    Ok(Box::new(WebApp(App::new(
-                        Box::new(backend),
-                        session_from_url(),
-                    ))))
+                    let mut app = App::new(Box::new(backend), session_from_url());
+                    if let Some(render_state) = &cc.wgpu_render_state {
+                        app.set_layer_painter(Box::new(GpuLayers::new(render_state)));
+                    }
+                    Ok(Box::new(WebApp(app)))
                 }),
             )
             .await;
