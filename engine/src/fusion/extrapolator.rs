@@ -24,11 +24,13 @@ use crate::sensor::{Imu, Odometry, Pose2};
 
 /// Gyro samples kept, ns.
 const IMU_HISTORY_NS: i64 = 5_000_000_000;
+/// Matched poses kept to measure the velocity over, ns.
+const POSE_HISTORY_NS: i64 = 2_000_000_000;
 
 /// Cartographer's pose extrapolator with odometry and gyro.
 #[derive(Debug, Default)]
 pub struct Extrapolator {
-    /// The last two matched poses.
+    /// The matched poses of the last `POSE_HISTORY_NS`.
     poses: VecDeque<(i64, Rigid2)>,
     odometry: OdometryBuffer,
     /// Time, matched pose and odometry reading of the scan where the
@@ -93,7 +95,12 @@ impl MotionModel for Extrapolator {
 
     fn add_pose(&mut self, time_ns: i64, pose: &Rigid2) {
         self.poses.push_back((time_ns, *pose));
-        while self.poses.len() > 2 {
+        while self.poses.len() > 2
+            && self
+                .poses
+                .front()
+                .is_some_and(|&(t, _)| t < time_ns - POSE_HISTORY_NS)
+        {
             self.poses.pop_front();
         }
         if let Some(reading) = self.odometry.at(time_ns)
@@ -120,10 +127,22 @@ impl MotionModel for Extrapolator {
             _ => None,
         };
         let predicted = from_odometry.unwrap_or_else(|| {
-            let delta = match self.poses.front() {
+            // The velocity is measured over at least as long as it is
+            // extrapolated, and never extrapolated past the motion it was
+            // measured from: a log written in bursts (intel after each gap)
+            // stamps scans 1 ms apart, and their pose difference over 1 ms,
+            // extrapolated over the next gap, put scans metres away.
+            let horizon = time_ns - t1;
+            let baseline = self
+                .poses
+                .iter()
+                .rev()
+                .find(|&&(t, _)| t1 - t >= horizon)
+                .or(self.poses.front());
+            let delta = match baseline {
                 Some(&(t0, p0)) if t0 < t1 => {
                     let (dx, dy, dt) = xyt(&(p0.inverse() * p1));
-                    let s = (time_ns - t1) as f64 / (t1 - t0) as f64;
+                    let s = (horizon as f64 / (t1 - t0) as f64).min(1.0);
                     rigid(dx * s, dy * s, dt * s)
                 }
                 _ => Rigid2::identity(),
@@ -174,6 +193,22 @@ mod tests {
             (x - 10.0).abs() < 1e-9
                 && (y - 3.0).abs() < 1e-9
                 && (t - std::f64::consts::FRAC_PI_2).abs() < 1e-9
+        );
+    }
+
+    #[test]
+    fn scans_logged_in_a_burst_are_not_extrapolated_from() {
+        // 1 m/s, then a scan 1 ms after the last one (intel writes its
+        // buffered data in bursts after a gap); the next scan comes 0.3 s on.
+        let mut e = Extrapolator::new();
+        e.add_pose(0, &rigid(0.0, 0.0, 0.0));
+        e.add_pose(1_000_000_000, &rigid(1.0, 0.0, 0.0));
+        e.add_pose(1_001_000_000, &rigid(1.05, 0.0, 0.05));
+        let (x, y, t) = xyt(&e.predict(1_301_000_000));
+        // Extrapolating the last 1 ms would put it 15 m and 15 rad on.
+        assert!(
+            (1.2..1.5).contains(&x) && y.abs() < 0.1 && t.abs() < 0.1,
+            "{x} {y} {t}"
         );
     }
 
