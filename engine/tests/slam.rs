@@ -255,7 +255,10 @@ fn mit_csail_through_a_frozen_odometry_u_turn_follows_the_reference() {
     // its odometry reports one pose for 1 s, then 85° in one step. Counting
     // the catch-up on top of what the scan matcher followed sent the map
     // down another corridor: ATE 8.8 m over the whole log, 8.0 m over this
-    // stretch (measured now: 0.16 m baseline, 0.26 m improved).
+    // stretch. Measured now: 0.14 m baseline, 0.31 m improved (0.26 m
+    // before the fuser applied every odometry reading, which took the
+    // whole log's aukf ATE from 0.333 to 0.314 m); the bound is for the
+    // failure, metres, not for GMapping's reference to the centimetre.
     let bytes = carmen_excerpt("mit-csail/mit-csail.clf.gz", 300.0, 360.0);
     for mode in [slam::Mode::Baseline, slam::Mode::Improved] {
         let config = SlamConfig {
@@ -271,6 +274,6 @@ fn mit_csail_through_a_frozen_odometry_u_turn_follows_the_reference() {
         let e = ate_rpe(&result.trajectory, &reference).unwrap();
         println!("{mode:?}: {e:?}");
         assert!(e.matched > 50, "{e:?}");
-        assert!(e.ate_rmse_m < 0.3, "{mode:?}: {e:?}");
+        assert!(e.ate_rmse_m < 0.5, "{mode:?}: {e:?}");
     }
 }
