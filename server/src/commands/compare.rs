@@ -207,13 +207,13 @@ fn fmt(v: Option<f64>, decimals: usize) -> String {
 }
 
 /// The table: absolute and RMS errors, their change from the first row,
-/// points matched per scan, wall time and real-time factor.
+/// points matched per scan, wall time, real-time factor and peak RSS.
 pub fn table(rows: &[Row]) -> String {
     use std::fmt::Write;
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "{:<15} {:>9} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>7}",
+        "{:<15} {:>9} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>7} {:>8}",
         "variant",
         "trans (m)",
         "Δ",
@@ -226,7 +226,8 @@ pub fn table(rows: &[Row]) -> String {
         "points",
         "Δ",
         "wall s",
-        "× real"
+        "× real",
+        "peak MiB"
     );
     let first = rows.first();
     let trans = |r: &Row| r.relations.as_ref().map(|e| e.trans_abs_mean_m);
@@ -237,7 +238,7 @@ pub fn table(rows: &[Row]) -> String {
         let base = |f: &dyn Fn(&Row) -> Option<f64>| first.and_then(f);
         let _ = writeln!(
             out,
-            "{:<15} {:>9} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8.1} {:>8} {:>7.1} {:>6.1}×",
+            "{:<15} {:>9} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8.1} {:>8} {:>7.1} {:>6.1}× {:>8.0}",
             r.variant,
             fmt(trans(r), 4),
             change(trans(r), base(&trans)),
@@ -251,11 +252,12 @@ pub fn table(rows: &[Row]) -> String {
             change(points(r), base(&points)),
             r.run.wall_s,
             r.run.realtime_factor,
+            r.run.peak_rss_mib,
         );
     }
     let _ = writeln!(
         out,
-        "trans / rot: mean absolute relation error; RMS: root mean square; Δ: change from the first row; points: matched per scan."
+        "trans / rot: mean absolute relation error; RMS: root mean square; Δ: change from the first row; points: matched per scan; peak MiB: the process's peak RSS so far (the variants run in one process)."
     );
     out
 }
