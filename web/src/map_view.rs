@@ -114,13 +114,14 @@ impl MapView {
 
     /// Forgets the textures and the view (another session was opened).
     pub fn reset(&mut self) {
-        self.center = [0.0, 0.0];
-        self.scale = 20.0;
-        self.rotation = 0.0;
-        self.auto_fit = true;
-        self.follow = false;
-        self.until_node = None;
-        self.layer_painter.forget();
+        let mut painter =
+            std::mem::replace(&mut self.layer_painter, Box::new(MeshLayers::default()));
+        painter.forget();
+        *self = Self {
+            layers: self.layers,
+            layer_painter: painter,
+            ..Self::default()
+        };
     }
 
     fn to_screen(&self, rect: Rect, p: [f64; 2]) -> Pos2 {

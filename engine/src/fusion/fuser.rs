@@ -303,7 +303,9 @@ impl Fuser {
     /// the speed and yaw rate the filter extrapolates with are differenced
     /// over at least `ODOM_MIN_INTERVAL_NS`. (A log written in bursts —
     /// intel's after each gap — stamps a turn's readings 0.1 ms apart: a
-    /// rate from those would be tens of rad/s.)
+    /// rate from those would be tens of rad/s.) An increment is exact
+    /// whatever the gap (aces has one of 2.95 s in which the robot moved
+    /// 0.38 m, beyond the scan matcher's window).
     fn add_odometry_control(&mut self, time_ns: i64, current: Rigid2) {
         let measured = match self.odom {
             Some((t0, _)) if time_ns - t0 < ODOM_MIN_INTERVAL_NS => None,
