@@ -92,6 +92,12 @@ pub struct AteRpe {
     pub rpe_trans_rmse_m: f64,
     /// Relative pose error: rotation RMSE, degrees.
     pub rpe_rot_rmse_deg: f64,
+    /// The worst step between consecutive estimate poses: the largest
+    /// difference between the distance the estimate moved and the distance
+    /// the (interpolated) reference moved over the same time, m. ATE sees
+    /// the estimate only at reference times; a pose thrown metres away and
+    /// back between two of them shows here.
+    pub max_step_error_m: f64,
 }
 
 /// The rigid transform that best maps `est` points onto `reference` points
@@ -139,6 +145,15 @@ pub fn ate_rpe(estimate: &[(i64, Rigid2)], reference: &[(i64, Rigid2)]) -> Optio
         sr += normalize_angle(th).to_degrees().powi(2);
     }
     let m = (pairs.len() - 1) as f64;
+    let max_step_error_m = estimate
+        .windows(2)
+        .filter_map(|w| {
+            let (a, b) = (pose_at(reference, w[0].0)?, pose_at(reference, w[1].0)?);
+            let moved = (w[1].1.translation.vector - w[0].1.translation.vector).norm();
+            let truth = (b.translation.vector - a.translation.vector).norm();
+            Some((moved - truth).abs())
+        })
+        .fold(0.0, f64::max);
     Some(AteRpe {
         matched: pairs.len(),
         ate_rmse_m: (errors.iter().map(|e| e * e).sum::<f64>() / n).sqrt(),
@@ -147,6 +162,7 @@ pub fn ate_rpe(estimate: &[(i64, Rigid2)], reference: &[(i64, Rigid2)]) -> Optio
         final_error_m: errors.last().copied().unwrap_or(0.0),
         rpe_trans_rmse_m: (st / m).sqrt(),
         rpe_rot_rmse_deg: (sr / m).sqrt(),
+        max_step_error_m,
     })
 }
 
@@ -196,6 +212,27 @@ mod tests {
     use super::*;
 
     #[test]
+    fn a_pose_thrown_away_between_reference_times_is_a_step_error() {
+        // The reference at 1 s steps, the estimate at 0.1 s steps: ATE
+        // looks only at whole seconds.
+        let at = |t: f64| rigid(0.5 * t, 0.0, 0.0);
+        let reference: Trajectory = (0..=10)
+            .map(|i| (i * 1_000_000_000, at(i as f64)))
+            .collect();
+        let mut estimate: Trajectory = (0..=100)
+            .map(|i| (i * 100_000_000, at(i as f64 / 10.0)))
+            .collect();
+        estimate[35].1 = rigid(0.5 * 3.5, 2.0, 0.0);
+        let r = ate_rpe(&estimate, &reference).unwrap();
+        assert!(r.ate_max_m < 1e-9, "ATE sees no error: {r:?}");
+        // Out 2 m (against 0.05 m of reference motion) and back.
+        assert!(
+            (r.max_step_error_m - (2.0f64.hypot(0.05) - 0.05)).abs() < 1e-9,
+            "{r:?}"
+        );
+    }
+
+    #[test]
     fn alignment_recovers_a_rigid_motion() {
         let pts: Vec<Vector2<f64>> = (0..20)
             .map(|i| Vector2::new(f64::from(i).sin() * 3.0, f64::from(i) * 0.4))
@@ -233,6 +270,7 @@ mod tests {
             r.ate_rmse_m < 1e-9 && r.rpe_trans_rmse_m < 1e-9 && r.rpe_rot_rmse_deg < 1e-6,
             "{r:?}"
         );
+        assert!(r.max_step_error_m < 1e-9, "{r:?}");
         let text = write_tum(&traj);
         let back = read_tum(&text).unwrap();
         assert_eq!(back.len(), traj.len());

@@ -213,7 +213,7 @@ pub fn table(rows: &[Row]) -> String {
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "{:<15} {:>9} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>7} {:>8}",
+        "{:<15} {:>9} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>7} {:>8}",
         "variant",
         "trans (m)",
         "Δ",
@@ -223,6 +223,7 @@ pub fn table(rows: &[Row]) -> String {
         "RMS (°)",
         "ATE (m)",
         "Δ",
+        "step (m)",
         "points",
         "Δ",
         "wall s",
@@ -238,7 +239,7 @@ pub fn table(rows: &[Row]) -> String {
         let base = |f: &dyn Fn(&Row) -> Option<f64>| first.and_then(f);
         let _ = writeln!(
             out,
-            "{:<15} {:>9} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8.1} {:>8} {:>7.1} {:>6.1}× {:>8.0}",
+            "{:<15} {:>9} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8.1} {:>8} {:>7.1} {:>6.1}× {:>8.0}",
             r.variant,
             fmt(trans(r), 4),
             change(trans(r), base(&trans)),
@@ -248,6 +249,7 @@ pub fn table(rows: &[Row]) -> String {
             fmt(r.relations.as_ref().map(|e| e.rot_sq_mean_deg2.sqrt()), 3),
             fmt(ate(r), 4),
             change(ate(r), base(&ate)),
+            fmt(r.reference.map(|a| a.max_step_error_m), 3),
             r.run.points.matched,
             change(points(r), base(&points)),
             r.run.wall_s,
@@ -257,7 +259,7 @@ pub fn table(rows: &[Row]) -> String {
     }
     let _ = writeln!(
         out,
-        "trans / rot: mean absolute relation error; RMS: root mean square; Δ: change from the first row; points: matched per scan; peak MiB: the process's peak RSS so far (the variants run in one process)."
+        "trans / rot: mean absolute relation error; RMS: root mean square; Δ: change from the first row; step: the worst step between consecutive poses, off the reference's; points: matched per scan; peak MiB: the process's peak RSS so far (the variants run in one process)."
     );
     out
 }

@@ -78,6 +78,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "RPE: translation RMSE {:.4} m, rotation RMSE {:.3} °",
             r.rpe_trans_rmse_m, r.rpe_rot_rmse_deg
         );
+        println!(
+            "worst step between consecutive poses: {:.4} m off the reference's",
+            r.max_step_error_m
+        );
     }
     Ok(())
 }
