@@ -248,23 +248,11 @@ impl Fuser {
             self.add_odometry_control(time_ns, current);
             return None;
         }
-        let Some((t0, p0)) = self.odom else {
-            self.odom = Some((time_ns, current));
-            return None;
-        };
-        let dt_ns = time_ns - t0;
-        if dt_ns < ODOM_MIN_INTERVAL_NS {
-            // Too close to difference (a CARMEN log repeats the odometry on
-            // its scan lines): wait for a longer baseline.
-            return None;
-        }
-        self.odom = Some((time_ns, current));
+        let (dt, dx, dtheta) = self.odometry_interval(time_ns, current)?;
         // A mean velocity over a gap says little.
-        if dt_ns > ODOM_GAP_NS {
+        if dt > ODOM_GAP_NS as f64 * 1e-9 {
             return None;
         }
-        let dt = dt_ns as f64 * 1e-9;
-        let (dx, _, dtheta) = xyt(&(p0.inverse() * current));
         // A twist is the velocity now: predict to now, then update. A
         // differenced pose is the mean velocity over [t0, now]: update the
         // velocity first, so the prediction to now rides on it instead of
@@ -307,17 +295,9 @@ impl Fuser {
     /// whatever the gap (aces has one of 2.95 s in which the robot moved
     /// 0.38 m, beyond the scan matcher's window).
     fn add_odometry_control(&mut self, time_ns: i64, current: Rigid2) {
-        let measured = match self.odom {
-            Some((t0, _)) if time_ns - t0 < ODOM_MIN_INTERVAL_NS => None,
-            base => {
-                self.odom = Some((time_ns, current));
-                base.map(|(t0, p0)| {
-                    let dt = (time_ns - t0) as f64 * 1e-9;
-                    let (dx, _, dtheta) = xyt(&(p0.inverse() * current));
-                    (dt, [dx / dt, dtheta / dt])
-                })
-            }
-        };
+        let measured = self
+            .odometry_interval(time_ns, current)
+            .map(|(dt, dx, dtheta)| (dt, [dx / dt, dtheta / dt]));
         let Some((t1, p1)) = self.control_odom.replace((time_ns, current)) else {
             return;
         };
@@ -338,6 +318,25 @@ impl Fuser {
             self.time_ns = Some(time_ns);
         }
         self.rebase_unless_absolute();
+    }
+
+    /// The odometry since the differencing baseline: the interval (s), the
+    /// forward motion and the turn; the reading becomes the baseline.
+    /// `None` for the first reading, and for one closer than
+    /// `ODOM_MIN_INTERVAL_NS` to the baseline, which then stays (a CARMEN
+    /// log repeats the odometry on its scan lines; a burst-logged one
+    /// stamps readings 0.1 ms apart).
+    fn odometry_interval(&mut self, time_ns: i64, current: Rigid2) -> Option<(f64, f64, f64)> {
+        match self.odom {
+            Some((t0, _)) if time_ns - t0 < ODOM_MIN_INTERVAL_NS => None,
+            base => {
+                self.odom = Some((time_ns, current));
+                base.map(|(t0, p0)| {
+                    let (dx, _, dtheta) = xyt(&(p0.inverse() * current));
+                    ((time_ns - t0) as f64 * 1e-9, dx, dtheta)
+                })
+            }
+        }
     }
 
     /// Dead reckoning (no absolute pose yet) moves the filter's origin to
