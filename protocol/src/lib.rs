@@ -176,7 +176,14 @@ pub enum Frame {
     },
     /// The snapshot sent on connect (or after falling behind) is complete.
     SnapshotEnd,
+    /// Loop closures found earlier, (node, submap, score) each: a snapshot
+    /// sends them in a few of these rather than one frame apiece (a
+    /// browser pays per message).
+    LoopClosures(Vec<(u32, u32, f32)>),
 }
+
+/// Most loop closures a [`Frame::LoopClosures`] carries (≈ 90 kB).
+pub const LOOP_CLOSURES_PER_FRAME: usize = 10_000;
 
 /// A frame that cannot be decoded.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -344,6 +351,7 @@ mod tests {
                 realtime_factor: 20.0,
             },
             Frame::SnapshotEnd,
+            Frame::LoopClosures(vec![(1, 0, 0.7), (9, 2, 0.55)]),
         ];
         for f in frames {
             let bytes = encode(&f);

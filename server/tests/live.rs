@@ -151,6 +151,15 @@ async fn a_viewer_watches_a_run_and_gets_the_final_state() {
         .count();
     assert!(poses > 1000, "{poses} poses seen live");
     assert!(loops > 10, "{loops} loop closures seen live");
+    // The final snapshot sends them all again, batched.
+    let batched: usize = last
+        .iter()
+        .map(|f| match f {
+            Frame::LoopClosures(c) => c.len(),
+            _ => 0,
+        })
+        .sum();
+    assert!(batched >= loops, "{batched} in the snapshot, {loops} live");
 
     // Replaying the live tiles (deltas on their bases) gives, for every
     // finished submap, exactly the cells the final snapshot sends whole.

@@ -245,6 +245,22 @@ impl App {
                 self.drawn = Drawn::default();
                 return;
             }
+            if !self.live.snapshot_done {
+                // Drawing a map that changes every frame costs a full
+                // compose of the view each frame (hundreds of ms on a
+                // software rasteriser), which starves the socket: show the
+                // map once the snapshot is in.
+                ui.centered_and_justified(|ui| {
+                    ui.label(format!(
+                        "Loading the map… {} submaps, {} nodes, {} loop closures",
+                        self.live.submaps.len(),
+                        self.live.nodes.len(),
+                        self.live.loop_closures.len()
+                    ));
+                });
+                self.drawn = Drawn::default();
+                return;
+            }
             let (rect, drawn) = self.view.show(ui, &self.live);
             self.rects.map = rect4(rect);
             self.drawn = drawn;

@@ -105,10 +105,16 @@ struct Composed {
 /// A submap's cells to (re)upload: id, width, height, two bytes per cell.
 type Upload = (u32, [u32; 2], Vec<u8>);
 
-/// One frame's submaps.
+/// One frame's layers.
 struct Frame {
     /// The view, in points.
     rect: Rect,
+    /// What to draw, `None` if it is what the composed view shows.
+    content: Option<Content>,
+}
+
+/// The layers to compose.
+struct Content {
     uploads: Vec<Upload>,
     /// Per quad: the submap id and its four vertices (strip order).
     quads: Vec<(u32, [[f32; 4]; 4])>,
@@ -286,10 +292,24 @@ impl LayerPainter for GpuLayers {
         _ctx: &egui::Context,
         painter: &egui::Painter,
         rect: Rect,
-        layers: &LayerContent<'_>,
+        layers: Option<&LayerContent<'_>>,
     ) {
-        let mut frame = Frame {
+        let content = layers.map(|layers| self.content(rect, layers));
+        painter.add(egui_wgpu::Callback::new_paint_callback(
             rect,
+            Frame { rect, content },
+        ));
+    }
+
+    fn forget(&mut self) {
+        self.uploaded.clear();
+    }
+}
+
+impl GpuLayers {
+    /// The vertices of `layers` in `rect`, and the submaps to upload.
+    fn content(&mut self, rect: Rect, layers: &LayerContent<'_>) -> Content {
+        let mut content = Content {
             uploads: Vec::new(),
             quads: Vec::with_capacity(layers.submaps.len()),
             lines: Vec::new(),
@@ -307,7 +327,7 @@ impl LayerPainter for GpuLayers {
                 continue;
             }
             if self.uploaded.get(&id) != Some(&s.version) {
-                frame.uploads.push((id, size, texels(s)));
+                content.uploads.push((id, size, texels(s)));
                 self.uploaded.insert(id, s.version);
             }
             // Strip order: bottom-left, bottom-right, top-left, top-right;
@@ -316,7 +336,7 @@ impl LayerPainter for GpuLayers {
                 let [x, y] = ndc(corners[i]);
                 [x, y, uv[0], uv[1]]
             };
-            frame.quads.push((
+            content.quads.push((
                 id,
                 [
                     vertex(0, [0.0, 0.0]),
@@ -334,17 +354,13 @@ impl LayerPainter for GpuLayers {
             };
             if l.strip {
                 for pair in l.points.windows(2) {
-                    frame.lines.extend([vertex(pair[0]), vertex(pair[1])]);
+                    content.lines.extend([vertex(pair[0]), vertex(pair[1])]);
                 }
             } else {
-                frame.lines.extend(l.points.iter().map(|&p| vertex(p)));
+                content.lines.extend(l.points.iter().map(|&p| vertex(p)));
             }
         }
-        painter.add(egui_wgpu::Callback::new_paint_callback(rect, frame));
-    }
-
-    fn forget(&mut self) {
-        self.uploaded.clear();
+        content
     }
 }
 
@@ -357,17 +373,17 @@ impl CallbackTrait for Frame {
         _encoder: &mut wgpu::CommandEncoder,
         resources: &mut CallbackResources,
     ) -> Vec<wgpu::CommandBuffer> {
-        let Some(r) = resources.get_mut::<Resources>() else {
+        let (Some(r), Some(content)) = (resources.get_mut::<Resources>(), &self.content) else {
             return Vec::new();
         };
         // Textures of submaps no longer shown (another session) go.
-        let shown: HashSet<u32> = self.quads.iter().map(|(id, _)| *id).collect();
+        let shown: HashSet<u32> = content.quads.iter().map(|(id, _)| *id).collect();
         r.textures.retain(|id, _| shown.contains(id));
-        for (id, size, data) in &self.uploads {
+        for (id, size, data) in &content.uploads {
             r.upload(device, queue, *id, *size, data);
         }
         let vertices: Vec<u8> = std::iter::once(&VIEW_QUAD)
-            .chain(self.quads.iter().map(|(_, v)| v))
+            .chain(content.quads.iter().map(|(_, v)| v))
             .flat_map(|v| v.iter().flatten().flat_map(|f| f.to_le_bytes()))
             .collect();
         // The view in pixels, as egui rounds a callback's viewport.
@@ -379,13 +395,13 @@ impl CallbackTrait for Frame {
             px(self.rect.left(), self.rect.right()),
             px(self.rect.top(), self.rect.bottom()),
         ];
-        let lines: Vec<u8> = self
+        let lines: Vec<u8> = content
             .lines
             .iter()
             .flatten()
             .flat_map(|f| f.to_le_bytes())
             .collect();
-        let unchanged = self.uploads.is_empty()
+        let unchanged = content.uploads.is_empty()
             && r.composed.as_ref().is_some_and(|c| {
                 c.size == size && c.vertices.0 == vertices && c.vertices.1 == lines
             });
@@ -394,7 +410,7 @@ impl CallbackTrait for Frame {
         }
         write_buffer(device, queue, &mut r.vertices, &vertices);
         write_buffer(device, queue, &mut r.line_vertices, &lines);
-        let commands = r.compose(device, size, &self.quads, self.lines.len() as u32);
+        let commands = r.compose(device, size, &content.quads, content.lines.len() as u32);
         if let Some(c) = &mut r.composed {
             c.vertices = (vertices, lines);
         }

@@ -57,6 +57,20 @@ pub struct MapView {
     layer_painter: Box<dyn LayerPainter>,
     /// Show nodes up to this index only (the timeline), all if `None`.
     pub until_node: Option<usize>,
+    /// What the layer painter was last given.
+    painted: Option<PaintKey>,
+}
+
+/// Everything the layer content depends on: equal keys, equal content.
+#[derive(Debug, Clone, PartialEq)]
+struct PaintKey {
+    revision: u64,
+    rect: Rect,
+    center: [f64; 2],
+    scale: f64,
+    rotation: f64,
+    layers: Layers,
+    until_node: Option<usize>,
 }
 
 impl Default for MapView {
@@ -70,6 +84,7 @@ impl Default for MapView {
             layers: Layers::default(),
             layer_painter: Box::new(MeshLayers::default()),
             until_node: None,
+            painted: None,
         }
     }
 }
@@ -197,8 +212,61 @@ impl MapView {
             self.center = [p.x, p.y];
         }
         let painter = ui.painter_at(rect);
-        let mut drawn = Drawn::default();
-        let quads: Vec<(&Submap, [Pos2; 4])> = if self.layers.submaps {
+        let key = PaintKey {
+            revision: map.revision(),
+            rect,
+            center: self.center,
+            scale: self.scale,
+            rotation: self.rotation,
+            layers: self.layers,
+            until_node: self.until_node,
+        };
+        // A still view of an unchanged map: the painter redraws what it
+        // has (thousands of points are not transformed again every frame).
+        let content =
+            (self.painted.as_ref() != Some(&key)).then(|| self.layer_content(rect, map, nodes));
+        self.layer_painter
+            .paint(ui.ctx(), &painter, rect, content.as_ref());
+        self.painted = Some(key);
+        if self.layers.nodes {
+            for (_, p) in nodes {
+                painter.circle_filled(
+                    self.to_screen(rect, [p.x, p.y]),
+                    1.5,
+                    Color32::from_rgb(20, 60, 160),
+                );
+            }
+        }
+        let drawn = Drawn {
+            submaps: if self.layers.submaps {
+                map.submaps.len()
+            } else {
+                0
+            },
+            nodes: nodes.len(),
+        };
+        let robot = match self.until_node {
+            Some(_) => nodes.last().map(|(_, p)| *p),
+            None => map.current.or(nodes.last().map(|(_, p)| *p)),
+        };
+        if let Some(p) = robot {
+            let c = self.to_screen(rect, [p.x, p.y]);
+            let tip = self.to_screen(rect, [p.x + 0.5 * p.theta.cos(), p.y + 0.5 * p.theta.sin()]);
+            painter.circle_filled(c, 4.0, Color32::from_rgb(220, 40, 40));
+            painter.line_segment([c, tip], Stroke::new(2.0, Color32::from_rgb(220, 40, 40)));
+        }
+        self.scale_bar(&painter, rect);
+        (rect, drawn)
+    }
+
+    /// The submaps' screen quads and the lines, for `nodes` of `map`.
+    fn layer_content<'a>(
+        &self,
+        rect: Rect,
+        map: &'a LiveMap,
+        nodes: &[(i64, mapwright_protocol::Pose)],
+    ) -> LayerContent<'a> {
+        let submaps = if self.layers.submaps {
             map.submaps
                 .values()
                 .map(|s| (s, submap_corners(&s.tile).map(|c| self.to_screen(rect, c))))
@@ -206,7 +274,6 @@ impl MapView {
         } else {
             Vec::new()
         };
-        drawn.submaps = quads.len();
         let points: Vec<Pos2> = nodes
             .iter()
             .map(|(_, p)| self.to_screen(rect, [p.x, p.y]))
@@ -231,38 +298,12 @@ impl MapView {
         }
         if self.layers.trajectory && points.len() > 1 {
             lines.push(Lines {
-                points: points.clone(),
+                points,
                 strip: true,
                 stroke: Stroke::new(1.5, Color32::from_rgb(30, 110, 230)),
             });
         }
-        self.layer_painter.paint(
-            ui.ctx(),
-            &painter,
-            rect,
-            &LayerContent {
-                submaps: quads,
-                lines,
-            },
-        );
-        if self.layers.nodes {
-            for p in &points {
-                painter.circle_filled(*p, 1.5, Color32::from_rgb(20, 60, 160));
-            }
-        }
-        drawn.nodes = points.len();
-        let robot = match self.until_node {
-            Some(_) => nodes.last().map(|(_, p)| *p),
-            None => map.current.or(nodes.last().map(|(_, p)| *p)),
-        };
-        if let Some(p) = robot {
-            let c = self.to_screen(rect, [p.x, p.y]);
-            let tip = self.to_screen(rect, [p.x + 0.5 * p.theta.cos(), p.y + 0.5 * p.theta.sin()]);
-            painter.circle_filled(c, 4.0, Color32::from_rgb(220, 40, 40));
-            painter.line_segment([c, tip], Stroke::new(2.0, Color32::from_rgb(220, 40, 40)));
-        }
-        self.scale_bar(&painter, rect);
-        (rect, drawn)
+        LayerContent { submaps, lines }
     }
 
     fn scale_bar(&self, painter: &egui::Painter, rect: Rect) {
@@ -317,13 +358,14 @@ pub struct LayerContent<'a> {
 /// [`Submap::version`] says when its cells changed; a painter keeps its
 /// textures in step with it.
 pub trait LayerPainter {
-    /// Fills `rect` and draws `layers` in it.
+    /// Fills `rect` and draws `layers` in it; `None`: what the last call
+    /// drew, unchanged (same view, same map).
     fn paint(
         &mut self,
         ctx: &egui::Context,
         painter: &egui::Painter,
         rect: Rect,
-        layers: &LayerContent<'_>,
+        layers: Option<&LayerContent<'_>>,
     );
 
     /// Forgets every texture (another session was opened).
@@ -334,6 +376,8 @@ pub trait LayerPainter {
 #[derive(Default)]
 pub struct MeshLayers {
     textures: HashMap<u32, (u64, TextureHandle)>,
+    /// The last frame's shapes.
+    shapes: Vec<Shape>,
 }
 
 impl MeshLayers {
@@ -354,17 +398,10 @@ impl MeshLayers {
             }
         }
     }
-}
 
-impl LayerPainter for MeshLayers {
-    fn paint(
-        &mut self,
-        ctx: &egui::Context,
-        painter: &egui::Painter,
-        rect: Rect,
-        layers: &LayerContent<'_>,
-    ) {
-        painter.rect_filled(rect, 0.0, BACKGROUND);
+    fn shapes(&mut self, ctx: &egui::Context, rect: Rect, layers: &LayerContent<'_>) {
+        self.shapes.clear();
+        self.shapes.push(Shape::rect_filled(rect, 0.0, BACKGROUND));
         // Cell row 0 is the grid's bottom row and the image's first.
         let uvs = [
             Pos2::new(0.0, 0.0),
@@ -383,20 +420,115 @@ impl LayerPainter for MeshLayers {
             }
             mesh.add_triangle(0, 1, 2);
             mesh.add_triangle(0, 2, 3);
-            painter.add(Shape::mesh(mesh));
+            self.shapes.push(Shape::mesh(mesh));
         }
         for l in &layers.lines {
             if l.strip {
-                painter.add(Shape::line(l.points.clone(), l.stroke));
+                self.shapes.push(Shape::line(l.points.clone(), l.stroke));
             } else {
-                for pair in l.points.chunks_exact(2) {
-                    painter.line_segment([pair[0], pair[1]], l.stroke);
-                }
+                self.shapes.extend(
+                    l.points
+                        .chunks_exact(2)
+                        .map(|pair| Shape::line_segment([pair[0], pair[1]], l.stroke)),
+                );
             }
         }
+    }
+}
+
+impl LayerPainter for MeshLayers {
+    fn paint(
+        &mut self,
+        ctx: &egui::Context,
+        painter: &egui::Painter,
+        rect: Rect,
+        layers: Option<&LayerContent<'_>>,
+    ) {
+        if let Some(layers) = layers {
+            self.shapes(ctx, rect, layers);
+        }
+        painter.extend(self.shapes.iter().cloned());
     }
 
     fn forget(&mut self) {
         self.textures.clear();
+        self.shapes.clear();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::cell::RefCell;
+    use std::rc::Rc;
+
+    use mapwright_protocol::{Frame, Pose};
+
+    use super::*;
+
+    /// Records, per paint, whether it was given content and how many lines.
+    struct Recorder(Rc<RefCell<Vec<Option<usize>>>>);
+
+    impl LayerPainter for Recorder {
+        fn paint(
+            &mut self,
+            _: &egui::Context,
+            _: &egui::Painter,
+            _: Rect,
+            layers: Option<&LayerContent<'_>>,
+        ) {
+            let points = layers.map(|l| l.lines.iter().map(|l| l.points.len()).sum());
+            self.0.borrow_mut().push(points);
+        }
+
+        fn forget(&mut self) {}
+    }
+
+    fn node(n: u32, x: f64) -> Frame {
+        Frame::Pose {
+            time_ns: i64::from(n),
+            pose: Pose {
+                x,
+                y: 0.0,
+                theta: 0.0,
+            },
+            node: Some(n),
+            score: 0.5,
+            points: 1,
+            points_in: 1,
+            points_voxel: 1,
+        }
+    }
+
+    #[test]
+    fn the_painter_is_given_content_only_when_the_map_or_the_view_changed() {
+        let calls = Rc::new(RefCell::new(Vec::new()));
+        let mut view = MapView::default();
+        view.set_layer_painter(Box::new(Recorder(calls.clone())));
+        let mut map = LiveMap::default();
+        map.apply(node(0, 0.0));
+        map.apply(node(1, 1.0));
+        let ctx = egui::Context::default();
+        let frame = |view: &mut MapView, map: &LiveMap| {
+            let mut out = ctx.run_ui(egui::RawInput::default(), |ui| {
+                view.show(ui, map);
+            });
+            // The font atlas, which no renderer takes here.
+            out.textures_delta.clear();
+        };
+        frame(&mut view, &map);
+        frame(&mut view, &map);
+        // Filter and progress frames do not change the map.
+        map.apply(Frame::Progress {
+            percent: None,
+            log_time_s: 1.0,
+            scans: 2,
+            realtime_factor: 1.0,
+        });
+        frame(&mut view, &map);
+        map.apply(node(2, 2.0));
+        frame(&mut view, &map);
+        view.layers.trajectory = false;
+        frame(&mut view, &map);
+        assert_eq!(*calls.borrow(), [Some(2), None, None, Some(3), Some(0)]);
     }
 }

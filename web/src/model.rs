@@ -130,6 +130,7 @@ pub struct LiveMap {
     pub bad_frames: u64,
     first_time_ns: Option<i64>,
     version: u64,
+    revision: u64,
 }
 
 fn push_capped<T>(series: &mut Vec<T>, item: T) {
@@ -159,8 +160,20 @@ impl LiveMap {
         (time_ns - first) as f64 * 1e-9
     }
 
+    /// Counts the changes to what the map draws (submaps, nodes, loop
+    /// closures): equal revisions, equal map.
+    pub fn revision(&self) -> u64 {
+        self.revision
+    }
+
     /// Applies one frame.
     pub fn apply(&mut self, frame: Frame) {
+        if !matches!(
+            frame,
+            Frame::Filter { .. } | Frame::Progress { .. } | Frame::Pose { node: None, .. }
+        ) {
+            self.revision += 1;
+        }
         match frame {
             Frame::Session(info) => {
                 // A snapshot follows: it resends every node and loop
@@ -215,6 +228,9 @@ impl LiveMap {
                 self.final_graph |= is_final;
             }
             Frame::LoopClosure { node, submap, .. } => self.loop_closures.push((node, submap)),
+            Frame::LoopClosures(closures) => self
+                .loop_closures
+                .extend(closures.into_iter().map(|(node, submap, _)| (node, submap))),
             Frame::Filter {
                 time_ns,
                 sensor,

@@ -15,7 +15,7 @@ use mapwright_engine::grid::ProbabilityGrid;
 use mapwright_engine::grid::export::{OccupancyMap, merge};
 use mapwright_engine::grid::submaps::Submap;
 use mapwright_engine::slam::Event;
-use mapwright_protocol::{Frame, Pose, encode};
+use mapwright_protocol::{Frame, LOOP_CLOSURES_PER_FRAME, Pose, encode};
 
 /// Insertions between submap snapshots sent by the engine.
 pub const SNAPSHOT_EVERY: usize = 10;
@@ -258,13 +258,11 @@ impl LiveMap {
             .filter_map(|&id| self.tile(id).map(Item::Tile))
             .collect();
         out.push(self.graph_item(self.final_graph));
-        out.extend(self.loop_closures.iter().map(|&(node, submap, score)| {
-            Item::frame(&Frame::LoopClosure {
-                node,
-                submap,
-                score,
-            })
-        }));
+        out.extend(
+            self.loop_closures
+                .chunks(LOOP_CLOSURES_PER_FRAME)
+                .map(|c| Item::frame(&Frame::LoopClosures(c.to_vec()))),
+        );
         out
     }
 
