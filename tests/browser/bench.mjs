@@ -4,7 +4,10 @@
 // frame time of the finished session while the app repaints continuously,
 // at two window sizes. For scale it also measures the page with no session
 // open and the floor of the browser itself: a bare WebGL2 canvas cleared
-// every frame. Also prints the bundle size. Usage: node tests/browser/bench.mjs [LOG]
+// every frame, and blitted from a framebuffer as wgpu presents. Also prints
+// the bundle size. Usage: node tests/browser/bench.mjs [LOG], or
+// node tests/browser/bench.mjs --session URL ID to measure a session a
+// running server has already mapped.
 import { statSync, readFileSync } from 'node:fs';
 import { gzipSync } from 'node:zlib';
 import { join } from 'node:path';
@@ -17,38 +20,60 @@ const size = statSync(wasm).size;
 const gz = gzipSync(readFileSync(wasm), { level: 9 }).length;
 console.log(`bundle: ${(size / 2 ** 20).toFixed(2)} MiB wasm (${(gz / 2 ** 20).toFixed(2)} MiB gzip)`);
 
-const server = await startServer({ bin });
+const given = process.argv[2] === '--session' ? { url: process.argv[3], id: process.argv[4] } : null;
+const server = given ? { url: given.url.replace(/\/$/, ''), stop() {} } : await startServer({ bin });
 const browser = await launch();
 try {
-  const created = await (await fetch(`${server.url}/api/sessions`, {
+  const created = given || await (await fetch(`${server.url}/api/sessions`, {
     method: 'POST', headers: { 'content-type': 'application/json' }, body: JSON.stringify({ name: 'bench' }),
   })).json();
-  const t0 = Date.now();
-  await fetch(`${server.url}/api/sessions/${created.id}/log`, { method: 'PUT', body: readFileSync(log), duplex: 'half' });
-  for (;;) {
-    const s = await (await fetch(`${server.url}/api/sessions/${created.id}`)).json();
-    if (s.state === 'finished') { console.log(`mapped ${log}: ${s.progress.nodes} nodes in ${((Date.now() - t0) / 1000).toFixed(1)} s`); break; }
-    if (s.state === 'failed') throw new Error(s.error);
-    await new Promise((r) => setTimeout(r, 500));
+  if (!given) {
+    const t0 = Date.now();
+    await fetch(`${server.url}/api/sessions/${created.id}/log`, { method: 'PUT', body: readFileSync(log), duplex: 'half' });
+    for (;;) {
+      const s = await (await fetch(`${server.url}/api/sessions/${created.id}`)).json();
+      if (s.state === 'finished') { console.log(`mapped ${log}: ${s.progress.nodes} nodes in ${((Date.now() - t0) / 1000).toFixed(1)} s`); break; }
+      if (s.state === 'failed') throw new Error(s.error);
+      await new Promise((r) => setTimeout(r, 500));
+    }
   }
   for (const viewport of [{ width: 1280, height: 800 }, { width: 800, height: 600 }]) {
     const bare = await browser.newPage({ viewport });
     await bare.setContent(`<canvas id=c width=${viewport.width} height=${viewport.height}></canvas>`);
-    const clearMs = await bare.evaluate(async () => {
-      const g = document.getElementById('c').getContext('webgl2');
-      let n = 0;
-      const t0 = performance.now();
-      await new Promise((done) => {
+    // The browser's floor: a WebGL2 canvas cleared every frame, and the
+    // same with the frame drawn in a framebuffer and blitted to the canvas,
+    // which is how wgpu's WebGL2 backend presents.
+    const floor = await bare.evaluate(async ([w, h]) => {
+      const g = document.getElementById('c').getContext('webgl2', { antialias: false });
+      const frames = (draw) => new Promise((done) => {
+        let n = 0;
+        const t0 = performance.now();
         const frame = () => {
-          g.clearColor(n % 2, 0.5, 0.5, 1);
-          g.clear(g.COLOR_BUFFER_BIT);
-          if (++n < 60) requestAnimationFrame(frame); else done();
+          draw(n);
+          if (++n < 60) requestAnimationFrame(frame); else done((performance.now() - t0) / 60);
         };
         requestAnimationFrame(frame);
       });
-      return (performance.now() - t0) / 60;
-    });
-    console.log(`${viewport.width}×${viewport.height} bare WebGL2 clear: frame ${clearMs.toFixed(1)} ms`);
+      const clear = (n) => { g.clearColor(n % 2, 0.5, 0.5, 1); g.clear(g.COLOR_BUFFER_BIT); };
+      const rb = g.createRenderbuffer();
+      g.bindRenderbuffer(g.RENDERBUFFER, rb);
+      g.renderbufferStorage(g.RENDERBUFFER, g.RGBA8, w, h);
+      const fb = g.createFramebuffer();
+      g.bindFramebuffer(g.FRAMEBUFFER, fb);
+      g.framebufferRenderbuffer(g.FRAMEBUFFER, g.COLOR_ATTACHMENT0, g.RENDERBUFFER, rb);
+      g.bindFramebuffer(g.FRAMEBUFFER, null);
+      const cleared = await frames(clear);
+      const blitted = await frames((n) => {
+        g.bindFramebuffer(g.FRAMEBUFFER, fb);
+        clear(n);
+        g.bindFramebuffer(g.READ_FRAMEBUFFER, fb);
+        g.bindFramebuffer(g.DRAW_FRAMEBUFFER, null);
+        g.blitFramebuffer(0, 0, w, h, 0, h, w, 0, g.COLOR_BUFFER_BIT, g.NEAREST);
+        g.bindFramebuffer(g.FRAMEBUFFER, null);
+      });
+      return { cleared, blitted };
+    }, [viewport.width, viewport.height]);
+    console.log(`${viewport.width}×${viewport.height} bare WebGL2: cleared every frame ${floor.cleared.toFixed(1)} ms, drawn off screen and blitted (wgpu's present) ${floor.blitted.toFixed(1)} ms`);
     await bare.goto(`${server.url}/`);
     await waitForState(bare, (s) => s.sessions.length > 0, 'the session list');
     await bare.evaluate(() => { window.mapwright_continuous = true; });

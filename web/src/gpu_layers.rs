@@ -83,6 +83,10 @@ struct Resources {
     lines: wgpu::RenderPipeline,
     layout: wgpu::BindGroupLayout,
     sampler: wgpu::Sampler,
+    /// The composed view's: it is drawn texel for pixel, and SwiftShader
+    /// takes a filtered path for a linear minification filter even so
+    /// (a full 1280×800 copy: 10 ms against 2 ms).
+    nearest: wgpu::Sampler,
     target_format: wgpu::TextureFormat,
     /// Quad vertices: the view's, then the submaps'.
     vertices: Option<(wgpu::Buffer, u64)>,
@@ -255,6 +259,10 @@ impl GpuLayers {
             min_filter: wgpu::FilterMode::Linear,
             ..Default::default()
         });
+        let nearest = device.create_sampler(&wgpu::SamplerDescriptor {
+            label: Some("composed view"),
+            ..Default::default()
+        });
         render_state
             .renderer
             .write()
@@ -265,6 +273,7 @@ impl GpuLayers {
                 lines,
                 layout,
                 sampler,
+                nearest,
                 target_format: render_state.target_format,
                 vertices: None,
                 line_vertices: None,
@@ -463,7 +472,7 @@ impl Resources {
                     | wgpu::TextureUsages::TEXTURE_BINDING,
                 view_formats: &[],
             });
-            let group = bind_group(device, &self.layout, &self.sampler, &texture);
+            let group = bind_group(device, &self.layout, &self.nearest, &texture);
             self.composed = Some(Composed {
                 size,
                 texture,
