@@ -238,26 +238,24 @@ impl App {
         }
         let central = egui::Frame::central_panel(ui.style()).fill(Color32::TRANSPARENT);
         egui::CentralPanel::default().frame(central).show(ui, |ui| {
-            if self.selected.is_none() {
-                ui.centered_and_justified(|ui| {
-                    ui.label("Select a session, or upload a log (ROS 2 MCAP, ROS 1 bag, CARMEN).");
-                });
-                self.drawn = Drawn::default();
-                return;
-            }
-            if !self.live.snapshot_done {
-                // Drawing a map that changes every frame costs a full
-                // compose of the view each frame (hundreds of ms on a
-                // software rasteriser), which starves the socket: show the
-                // map once the snapshot is in.
-                ui.centered_and_justified(|ui| {
-                    ui.label(format!(
+            // Drawing a map that changes every frame costs a full compose
+            // of the view each frame (hundreds of ms on a software
+            // rasteriser), which starves the socket: the map shows once
+            // the snapshot is in.
+            let placeholder = if self.selected.is_none() {
+                Some("Select a session, or upload a log (ROS 2 MCAP, ROS 1 bag, CARMEN).".into())
+            } else {
+                (!self.live.snapshot_done).then(|| {
+                    format!(
                         "Loading the map… {} submaps, {} nodes, {} loop closures",
                         self.live.submaps.len(),
                         self.live.nodes.len(),
                         self.live.loop_closures.len()
-                    ));
-                });
+                    )
+                })
+            };
+            if let Some(text) = placeholder {
+                ui.centered_and_justified(|ui| ui.label(text));
                 self.drawn = Drawn::default();
                 return;
             }

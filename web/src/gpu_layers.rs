@@ -102,8 +102,6 @@ struct Composed {
     size: [u32; 2],
     texture: wgpu::Texture,
     group: wgpu::BindGroup,
-    /// The quad and line vertices it was drawn from.
-    vertices: (Vec<u8>, Vec<u8>),
 }
 
 /// A submap's cells to (re)upload: id, width, height, two bytes per cell.
@@ -410,20 +408,11 @@ impl CallbackTrait for Frame {
             .flatten()
             .flat_map(|f| f.to_le_bytes())
             .collect();
-        let unchanged = content.uploads.is_empty()
-            && r.composed.as_ref().is_some_and(|c| {
-                c.size == size && c.vertices.0 == vertices && c.vertices.1 == lines
-            });
-        if unchanged {
-            return Vec::new();
-        }
+        // Content comes only when the map or the view changed (the map
+        // view's paint key): compose.
         write_buffer(device, queue, &mut r.vertices, &vertices);
         write_buffer(device, queue, &mut r.line_vertices, &lines);
-        let commands = r.compose(device, size, &content.quads, content.lines.len() as u32);
-        if let Some(c) = &mut r.composed {
-            c.vertices = (vertices, lines);
-        }
-        vec![commands]
+        vec![r.compose(device, size, &content.quads, content.lines.len() as u32)]
     }
 
     fn paint(
@@ -477,7 +466,6 @@ impl Resources {
                 size,
                 texture,
                 group,
-                vertices: (Vec::new(), Vec::new()),
             });
         }
         let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
