@@ -10,6 +10,7 @@ use std::process::{Child, Command, Stdio};
 use futures_util::StreamExt;
 use mapwright_engine::slam::{self, SlamConfig, events};
 use mapwright_protocol::{Frame, decode, tile_cells};
+use tokio_tungstenite::WebSocketStream;
 use tokio_tungstenite::tungstenite::Message;
 
 /// Nodes and submaps the engine itself makes of the bundled sample: what
@@ -242,12 +243,22 @@ async fn bad_ingest_frames_fail_the_session_with_a_clear_error() {
     assert_eq!(http(&server.addr, "GET", "/api/sessions", b"").0, 200);
 }
 
-/// Reads one viewer's frames until its session's final snapshot; returns
-/// (frames, number of snapshots received).
+/// Connects a viewer and reads its frames until its session's final
+/// snapshot; returns (frames, number of snapshots received).
 async fn watch(url: String) -> (Vec<Frame>, usize) {
-    let (mut ws, _) = tokio_tungstenite::connect_async(url).await.unwrap();
+    let (ws, _) = tokio_tungstenite::connect_async(url).await.unwrap();
+    let (frames, snapshots, _) = read_feed(ws).await;
+    (frames, snapshots)
+}
+
+/// Reads a live feed until the session's final snapshot; returns (frames,
+/// number of snapshots received, bytes received).
+async fn read_feed<S>(mut ws: WebSocketStream<S>) -> (Vec<Frame>, usize, usize)
+where
+    S: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin,
+{
     let mut frames = Vec::new();
-    let (mut finished, mut snapshots) = (false, 0);
+    let (mut finished, mut snapshots, mut bytes_read) = (false, 0, 0);
     while let Some(msg) = tokio::time::timeout(std::time::Duration::from_secs(300), ws.next())
         .await
         .expect("frames keep coming")
@@ -255,6 +266,7 @@ async fn watch(url: String) -> (Vec<Frame>, usize) {
         let Message::Binary(bytes) = msg.unwrap() else {
             continue;
         };
+        bytes_read += bytes.len();
         let frame = decode(&bytes).expect("every frame decodes");
         match &frame {
             Frame::Session(s) => finished = s.state == "finished",
@@ -268,7 +280,7 @@ async fn watch(url: String) -> (Vec<Frame>, usize) {
         }
         frames.push(frame);
     }
-    (frames, snapshots)
+    (frames, snapshots, bytes_read)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -333,4 +345,68 @@ async fn four_sessions_and_twenty_viewers() {
         );
     }
     println!("20 viewers received {resnapshots} snapshots in all");
+}
+
+/// A viewer that stops reading is moved to a fresh snapshot: the server
+/// drops what it could not send rather than queueing it, and the viewer
+/// still ends with the final graph.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_slow_viewer_is_moved_to_a_snapshot_instead_of_queued() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = start(dir.path());
+    let id = create(&server.addr, br#"{"name": "slow"}"#);
+    let url = format!("ws://{}/api/sessions/{id}/live", server.addr);
+
+    // The slow viewer's socket holds little, so the server's sends block
+    // as soon as it stops reading.
+    let socket = tokio::net::TcpSocket::new_v4().unwrap();
+    socket.set_recv_buffer_size(4096).unwrap();
+    let stream = socket.connect(server.addr.parse().unwrap()).await.unwrap();
+    let (slow, _) = tokio_tungstenite::client_async(url.clone(), stream)
+        .await
+        .unwrap();
+    let fast = tokio::spawn(watch(url));
+
+    // The whole of aces: its feed outgrows the kernel's socket buffers
+    // (which hold all 3.7 MB of the bundled sample's).
+    let log = std::fs::read(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../shared/data/aces/aces.clf.gz"
+    ))
+    .unwrap();
+    let addr = server.addr.clone();
+    let path = format!("/api/sessions/{id}/log");
+    let upload = std::thread::spawn(move || http(&addr, "PUT", &path, &log).0);
+    assert_eq!(upload.join().unwrap(), 202);
+    let (fast_frames, _) = fast.await.unwrap();
+
+    // Only now does the slow viewer read.
+    let (frames, _, total) = read_feed(slow).await;
+    let poses = |frames: &[Frame]| {
+        frames
+            .iter()
+            .filter(|f| matches!(f, Frame::Pose { .. }))
+            .count()
+    };
+    let (slow_poses, fast_poses) = (poses(&frames), poses(&fast_frames));
+    println!("poses: slow viewer {slow_poses}, fast viewer {fast_poses}, {total} bytes");
+    assert!(
+        slow_poses < fast_poses / 2,
+        "the slow viewer was queued {slow_poses} of {fast_poses} poses"
+    );
+    // Both end with the same final state: the graph and every submap.
+    let final_state = |frames: &[Frame]| -> Vec<Frame> {
+        let from = frames
+            .iter()
+            .rposition(|f| matches!(f, Frame::Session(_)))
+            .unwrap();
+        frames[from..]
+            .iter()
+            .filter(|f| matches!(f, Frame::Graph { .. } | Frame::Submap(_)))
+            .cloned()
+            .collect()
+    };
+    let (slow_final, fast_final) = (final_state(&frames), final_state(&fast_frames));
+    assert!(slow_final.len() > 1);
+    assert!(slow_final == fast_final, "the final snapshots differ");
 }
