@@ -11,6 +11,6 @@ bin=./target/release/mapwright
 sample=assets/sample/aces-first-300s.clf.gz
 out=${MAPWRIGHT_OUT:-out/sample}
 "$bin" run "$sample" --out "$out"
-"$bin" eval "$out/trajectory.tum" --relations ../shared/data/aces/aces.relations 2>/dev/null || true
+"$bin" eval "$out/scans.tum" --relations ../shared/data/aces/aces.relations 2>/dev/null || true
 echo "map: $out/map.png (ROS map_server: $out/map.yaml)"
 exec "$bin" serve --addr "${MAPWRIGHT_ADDR:-127.0.0.1:8080}" --data "${MAPWRIGHT_DATA:-mapwright-data}" --sample "$sample" --web web/dist

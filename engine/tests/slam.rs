@@ -77,6 +77,19 @@ fn aces_sample_meets_the_relation_bar_and_exports_a_map() {
     assert!(e.rot_abs_mean_deg < 1.0, "{e:?}");
     assert!(result.loop_closures > 10, "the corridor loop closes");
 
+    // Every matched scan has a pose; a node's is its graph pose.
+    let scans = &result.scan_trajectory;
+    assert_eq!(scans.len() as u64, result.scans - result.skipped_scans);
+    assert!(scans.windows(2).all(|w| w[0].0 < w[1].0));
+    for (t, p) in &result.trajectory {
+        let i = scans.binary_search_by_key(t, |s| s.0).unwrap();
+        assert_eq!(scans[i].1, *p, "node at {t}");
+    }
+    let e = relation_errors(scans, &rels);
+    println!("per scan: {e:?}");
+    assert!(e.trans_abs_mean_m < 0.06, "{e:?}");
+    assert!(e.rot_abs_mean_deg < 1.0, "{e:?}");
+
     let map = result.map();
     let (occupied, free, _) = map.fractions();
     assert!(

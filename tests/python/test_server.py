@@ -142,6 +142,9 @@ def test_upload_streams_into_the_engine_and_results_match_the_cli(server, mapwri
     assert status == 200
     assert tum.decode() == (out / "trajectory.tum").read_text()
     assert live_tum.count(b"\n") < tum.count(b"\n")
+    status, scans = server.request("GET", f"/api/sessions/{sid}/scans.tum")
+    assert status == 200 and scans.decode() == (out / "scans.tum").read_text()
+    assert scans.count(b"\n") == 1852  # every scan of the sample matched
     status, pgm = server.request("GET", f"/api/sessions/{sid}/map.pgm")
     assert status == 200 and pgm.startswith(b"P5\n")
     width, height = map(int, pgm.split(b"\n")[2].split())

@@ -12,7 +12,8 @@ use super::interpolation::cost_and_gradient;
 use crate::geometry::{Rigid2, rigid, xyt};
 use crate::grid::ProbabilityGrid;
 
-/// Weights and iterations (Cartographer's `ceres_scan_matcher` defaults).
+/// Weights and iterations (Cartographer's `ceres_scan_matcher` defaults,
+/// but for the translation weight: see [`LeastSquaresConfig::default`]).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LeastSquaresConfig {
@@ -27,10 +28,17 @@ pub struct LeastSquaresConfig {
 }
 
 impl Default for LeastSquaresConfig {
+    /// Cartographer's, but for `translation_weight` 3 (its 10): in a
+    /// corridor the pull to the prior decides the position along it, and
+    /// the prior is the wheel odometry. With 10 the matched poses followed
+    /// the odometry step for step there, which aces' relations put ±5 cm
+    /// off over a few scans; 3 took aces to 0.038 m / 0.37° and mit-csail's ATE
+    /// from 0.29 to 0.10 m, intel unchanged (2 was better on aces but worse
+    /// on mit-csail, 1 worse everywhere).
     fn default() -> Self {
         Self {
             occupied_space_weight: 1.0,
-            translation_weight: 10.0,
+            translation_weight: 3.0,
             rotation_weight: 40.0,
             max_iterations: 20,
         }

@@ -41,6 +41,10 @@ pub enum SlamError {
 pub struct RunResult {
     /// Trajectory nodes: (scan time, optimised global pose).
     pub trajectory: Vec<(i64, Rigid2)>,
+    /// Every matched scan: (scan time, pose in the optimised map). A scan
+    /// the motion filter kept out of the graph is placed by the correction
+    /// of the node before it; a node's entry is its graph pose.
+    pub scan_trajectory: Vec<(i64, Rigid2)>,
     /// All submaps, by id.
     pub submaps: Vec<Arc<Submap>>,
     /// Optimised global pose of each submap.
@@ -72,6 +76,11 @@ impl RunResult {
     pub fn trajectory_tum(&self) -> String {
         crate::eval::trajectory::write_tum(&self.trajectory)
     }
+
+    /// [`Self::scan_trajectory`] in TUM format, one line per scan.
+    pub fn scan_trajectory_tum(&self) -> String {
+        crate::eval::trajectory::write_tum(&self.scan_trajectory)
+    }
 }
 
 /// A running SLAM pipeline.
@@ -90,6 +99,11 @@ pub struct Slam {
     insertions_since_snapshot: usize,
     /// Emit a submap snapshot every this many insertions (None: only when finished).
     snapshot_every: Option<usize>,
+    /// Each matched scan: time, the node at or before it, and its pose
+    /// relative to that node's (None: it is the node).
+    scan_poses: Vec<(i64, usize, Option<Rigid2>)>,
+    /// Local pose of the latest node.
+    last_node_local: Rigid2,
 }
 
 impl Slam {
@@ -125,6 +139,8 @@ impl Slam {
             finished_submaps: BTreeMap::new(),
             insertions_since_snapshot: 0,
             snapshot_every: None,
+            scan_poses: Vec::new(),
+            last_node_local: Rigid2::identity(),
         })
     }
 
@@ -199,9 +215,20 @@ impl Slam {
             score: result.score,
             points: result.points,
         });
+        // The first scan is always a node, so every scan has one at or
+        // before it.
+        self.scan_poses.push(match node {
+            Some(n) => (result.time_ns, n, None),
+            None => (
+                result.time_ns,
+                self.nodes.saturating_sub(1),
+                Some(self.last_node_local.inverse() * result.local_pose),
+            ),
+        });
         let Some(insertion) = result.insertion else {
             return;
         };
+        self.last_node_local = result.local_pose;
         let odometry_from_previous = self
             .last_node_time_ns
             .and_then(|t| self.local.motion().odometry_between(t, result.time_ns));
@@ -271,8 +298,18 @@ impl Slam {
         submaps.sort_by_key(|s| s.id);
         let submap_poses = graph.submap_poses();
         submaps.truncate(submap_poses.len());
+        let trajectory = graph.node_poses();
+        let scan_trajectory = self
+            .scan_poses
+            .iter()
+            .filter_map(|&(t, node, offset)| {
+                let global = trajectory.get(node)?.1;
+                Some((t, offset.map_or(global, |o| global * o)))
+            })
+            .collect();
         Ok(RunResult {
-            trajectory: graph.node_poses(),
+            trajectory,
+            scan_trajectory,
             submaps,
             submap_poses,
             loop_closures: graph.loop_closure_count(),

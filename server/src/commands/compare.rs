@@ -137,11 +137,11 @@ pub fn run_variants(
             relations: truth
                 .relations
                 .as_ref()
-                .map(|r| eval::relation_errors(&result.trajectory, r)),
+                .map(|r| eval::relation_errors(&result.scan_trajectory, r)),
             reference: truth
                 .reference
                 .as_ref()
-                .and_then(|r| eval::ate_rpe(&result.trajectory, r)),
+                .and_then(|r| eval::ate_rpe(&result.scan_trajectory, r)),
             run,
         });
     }
@@ -259,7 +259,7 @@ pub fn table(rows: &[Row]) -> String {
     }
     let _ = writeln!(
         out,
-        "trans / rot: mean absolute relation error; RMS: root mean square; Δ: change from the first row; step: the worst step between consecutive poses, off the reference's; points: matched per scan; peak MiB: the process's peak RSS so far (the variants run in one process)."
+        "Scored on every scan's pose (scans.tum), not only the graph's nodes. trans / rot: mean absolute relation error; RMS: root mean square; Δ: change from the first row; step: the worst step between consecutive poses, off the reference's; points: matched per scan; peak MiB: the process's peak RSS so far (the variants run in one process)."
     );
     out
 }

@@ -147,7 +147,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         summary.peak_rss_mib
     );
     println!(
-        "wrote {}/{{map.pgm,map.yaml,map.png,trajectory.tum,summary.json,config.toml}}",
+        "wrote {}/{{map.pgm,map.yaml,map.png,trajectory.tum,scans.tum,summary.json,config.toml}}",
         out.display()
     );
     Ok(())
@@ -252,11 +252,12 @@ pub fn map_log(
         }),
     };
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let files: [(&str, Vec<u8>); 6] = [
+    let files: [(&str, Vec<u8>); 7] = [
         ("map.pgm", map.to_pgm()),
         ("map.yaml", map.to_yaml("map.pgm").into_bytes()),
         ("map.png", map.to_png()),
         ("trajectory.tum", result.trajectory_tum().into_bytes()),
+        ("scans.tum", result.scan_trajectory_tum().into_bytes()),
         ("summary.json", serde_json::to_vec_pretty(&summary)?),
         ("config.toml", config.to_toml().into_bytes()),
     ];
