@@ -13,7 +13,8 @@
 //!
 //! A viewer gets a snapshot on connect — [`Frame::Session`], every submap as
 //! a full [`Frame::Submap`], [`Frame::Graph`] with all node poses, the loop
-//! closures, then [`Frame::SnapshotEnd`] — and incremental frames after that.
+//! closures, the latest [`Frame::Scan`], then [`Frame::SnapshotEnd`] — and
+//! incremental frames after that.
 //! A viewer that falls behind is sent a fresh snapshot instead of the
 //! frames it missed. New frame kinds are appended (older decoders reject
 //! them with [`DecodeError`]); any other change bumps [`VERSION`].
@@ -180,7 +181,21 @@ pub enum Frame {
     /// sends them in a few of these rather than one frame apiece (a
     /// browser pays per message).
     LoopClosures(Vec<(u32, u32, f32)>),
+    /// The latest scan's matched points, sent at most [`SCAN_INTERVAL_MS`]
+    /// apart (a live picture, not a record) and as the last scan in a
+    /// snapshot.
+    Scan {
+        /// Scan time, ns.
+        time_ns: i64,
+        /// Global pose of the scan (as in its [`Frame::Pose`]).
+        pose: Pose,
+        /// Points in the scan's frame at `pose`, centimetres.
+        points: Vec<(i16, i16)>,
+    },
 }
+
+/// Least time between two [`Frame::Scan`]s of a session, ms.
+pub const SCAN_INTERVAL_MS: u64 = 100;
 
 /// Most loop closures a [`Frame::LoopClosures`] carries (≈ 90 kB).
 pub const LOOP_CLOSURES_PER_FRAME: usize = 10_000;
@@ -352,6 +367,15 @@ mod tests {
             },
             Frame::SnapshotEnd,
             Frame::LoopClosures(vec![(1, 0, 0.7), (9, 2, 0.55)]),
+            Frame::Scan {
+                time_ns: 11,
+                pose: Pose {
+                    x: 1.0,
+                    y: 2.0,
+                    theta: 0.5,
+                },
+                points: vec![(150, -20), (i16::MIN, i16::MAX)],
+            },
         ];
         for f in frames {
             let bytes = encode(&f);

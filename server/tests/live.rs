@@ -152,6 +152,31 @@ async fn a_viewer_watches_a_run_and_gets_the_final_state() {
         .count();
     assert!(poses > 1000, "{poses} poses seen live");
     assert!(loops > 10, "{loops} loop closures seen live");
+    // The latest scan, throttled: some live, and the last one in the final
+    // snapshot, its points within the range filter's 30 m.
+    let scans = |frames: &[Frame]| -> Vec<usize> {
+        frames
+            .iter()
+            .filter_map(|f| match f {
+                Frame::Scan { points, .. } => {
+                    assert!(
+                        points
+                            .iter()
+                            .all(|&(x, y)| x.abs() <= 3001 && y.abs() <= 3001)
+                    );
+                    Some(points.len())
+                }
+                _ => None,
+            })
+            .collect()
+    };
+    let live_scans = scans(live).len();
+    assert!(
+        0 < live_scans && live_scans < poses,
+        "{live_scans} scans live"
+    );
+    let last_scan = scans(last);
+    assert!(last_scan.len() == 1 && last_scan[0] > 50, "{last_scan:?}");
     // The final snapshot sends them all again, batched.
     let batched: usize = last
         .iter()

@@ -83,7 +83,9 @@ try {
   assert.ok(s.sessions.some((x) => x.id === id), 'the session is listed');
   assert.ok(s.nodes_drawn > 100, `nodes drawn: ${s.nodes_drawn}`);
   assert.ok(s.loop_closures > 0, `loop closures: ${s.loop_closures}`);
-  console.log(`finished: ${s.nodes_drawn} nodes, ${s.submaps_drawn} submaps, ${s.loop_closures} loop closures`);
+  // The last scan comes with the final snapshot.
+  assert.ok(s.scan_points_drawn > 50, `scan points drawn: ${s.scan_points_drawn}`);
+  console.log(`finished: ${s.nodes_drawn} nodes, ${s.submaps_drawn} submaps, ${s.loop_closures} loop closures, ${s.scan_points_drawn} scan points`);
   // Frame time while repainting continuously (the app otherwise sleeps).
   await page.evaluate(() => { window.mapwright_continuous = true; });
   await page.waitForTimeout(3000);

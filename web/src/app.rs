@@ -172,6 +172,7 @@ impl App {
             "session_state": self.live.session.as_ref().map(|s| s.state.clone()),
             "nodes_drawn": self.drawn.nodes,
             "submaps_drawn": self.drawn.submaps,
+            "scan_points_drawn": self.drawn.scan_points,
             "loop_closures": self.live.loop_closures.len(),
             "snapshot_done": self.live.snapshot_done,
             "final_graph": self.live.final_graph,
@@ -431,6 +432,7 @@ impl App {
             ui.checkbox(&mut layers.trajectory, "trajectory");
             ui.checkbox(&mut layers.nodes, "nodes");
             ui.checkbox(&mut layers.loop_closures, "loop closures");
+            ui.checkbox(&mut layers.scan, "scan");
             ui.checkbox(&mut self.view.follow, "follow robot");
             if ui.button("fit").clicked() {
                 self.view.auto_fit = true;
@@ -441,7 +443,8 @@ impl App {
                     ("PGM", "map.pgm"),
                     ("YAML", "map.yaml"),
                     ("PNG", "map.png"),
-                    ("TUM", "trajectory.tum"),
+                    ("TUM (nodes)", "trajectory.tum"),
+                    ("TUM (scans)", "scans.tum"),
                 ] {
                     ui.hyperlink_to(label, format!("/api/sessions/{id}/{file}"));
                 }

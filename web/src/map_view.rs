@@ -18,6 +18,8 @@ pub struct Layers {
     pub nodes: bool,
     /// Loop-closure constraints.
     pub loop_closures: bool,
+    /// The latest scan's points.
+    pub scan: bool,
 }
 
 impl Default for Layers {
@@ -27,6 +29,7 @@ impl Default for Layers {
             trajectory: true,
             nodes: false,
             loop_closures: true,
+            scan: true,
         }
     }
 }
@@ -38,6 +41,8 @@ pub struct Drawn {
     pub submaps: usize,
     /// Trajectory nodes drawn.
     pub nodes: usize,
+    /// Points of the latest scan drawn.
+    pub scan_points: usize,
 }
 
 /// Pan, zoom and rotation, and the submap textures.
@@ -237,14 +242,24 @@ impl MapView {
                 );
             }
         }
-        let drawn = Drawn {
+        let mut drawn = Drawn {
             submaps: if self.layers.submaps {
                 map.submaps.len()
             } else {
                 0
             },
             nodes: nodes.len(),
+            scan_points: 0,
         };
+        // The latest scan belongs to the live end, not to a scrubbed past.
+        if self.layers.scan && self.until_node.is_none() {
+            let color = Color32::from_rgb(0, 170, 90);
+            for p in &map.scan {
+                let c = self.to_screen(rect, *p);
+                painter.rect_filled(Rect::from_center_size(c, Vec2::splat(2.0)), 0.0, color);
+            }
+            drawn.scan_points = map.scan.len();
+        }
         let robot = match self.until_node {
             Some(_) => nodes.last().map(|(_, p)| *p),
             None => map.current.or(nodes.last().map(|(_, p)| *p)),

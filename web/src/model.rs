@@ -116,6 +116,8 @@ pub struct LiveMap {
     pub loop_closures: Vec<(u32, u32)>,
     /// The latest matched pose.
     pub current: Option<Pose>,
+    /// The latest scan's matched points, world metres.
+    pub scan: Vec<[f64; 2]>,
     /// The filter updates.
     pub filter: Vec<FilterPoint>,
     /// The matched scans.
@@ -170,7 +172,10 @@ impl LiveMap {
     pub fn apply(&mut self, frame: Frame) {
         if !matches!(
             frame,
-            Frame::Filter { .. } | Frame::Progress { .. } | Frame::Pose { node: None, .. }
+            Frame::Filter { .. }
+                | Frame::Progress { .. }
+                | Frame::Pose { node: None, .. }
+                | Frame::Scan { .. }
         ) {
             self.revision += 1;
         }
@@ -180,6 +185,7 @@ impl LiveMap {
                 // closure (submaps are replaced tile by tile).
                 self.nodes.clear();
                 self.loop_closures.clear();
+                self.scan.clear();
                 self.snapshot_done = false;
                 self.final_graph = false;
                 self.session = Some(info);
@@ -262,6 +268,16 @@ impl LiveMap {
                 realtime_factor,
             } => self.progress = Some((percent, log_time_s, scans, realtime_factor)),
             Frame::SnapshotEnd => self.snapshot_done = true,
+            Frame::Scan { pose, points, .. } => {
+                let (sin, cos) = pose.theta.sin_cos();
+                self.scan = points
+                    .into_iter()
+                    .map(|(x, y)| {
+                        let (x, y) = (f64::from(x) * 0.01, f64::from(y) * 0.01);
+                        [pose.x + cos * x - sin * y, pose.y + sin * x + cos * y]
+                    })
+                    .collect();
+            }
         }
     }
 
@@ -420,6 +436,33 @@ mod tests {
         assert_eq!(map.nodes.len(), 3);
         assert_eq!(map.nodes[2].1.x, 2.0);
         assert_eq!(map.scans.len(), 3);
+    }
+
+    #[test]
+    fn a_scan_is_placed_at_its_pose_and_leaves_the_map_revision_alone() {
+        let mut map = LiveMap::default();
+        let revision = map.revision();
+        map.apply(Frame::Scan {
+            time_ns: 1,
+            pose: Pose {
+                x: 1.0,
+                y: 2.0,
+                theta: std::f64::consts::FRAC_PI_2,
+            },
+            points: vec![(100, 0), (0, -250)],
+        });
+        assert_eq!(map.revision(), revision);
+        let expect = [[1.0, 3.0], [3.5, 2.0]];
+        assert_eq!(map.scan.len(), 2);
+        for (p, e) in map.scan.iter().zip(expect) {
+            assert!(
+                (p[0] - e[0]).abs() < 1e-12 && (p[1] - e[1]).abs() < 1e-12,
+                "{p:?}"
+            );
+        }
+        // A new snapshot starts without it.
+        map.apply(Frame::Session(protocol::SessionInfo::default()));
+        assert!(map.scan.is_empty());
     }
 
     #[test]

@@ -3,11 +3,16 @@
 
 use std::sync::Arc;
 
+use nalgebra::Point2;
+
 use crate::fusion::ukf::UpdateDiagnostics;
 use crate::geometry::Rigid2;
 use crate::graph::optimizer::OptimizeSummary;
 use crate::grid::ProbabilityGrid;
 use crate::slam::local::PointCounts;
+
+/// A scan's matched points, tracking frame, shared with whoever keeps them.
+pub type ScanPoints = Arc<Vec<Point2<f64>>>;
 
 /// One thing that happened.
 #[derive(Debug, Clone)]
@@ -24,6 +29,8 @@ pub enum Event {
         score: f64,
         /// Points through each filter, and the matcher's weights.
         points: PointCounts,
+        /// The points matched, tracking frame (at `local_pose`).
+        scan: ScanPoints,
     },
     /// A submap's grid changed (every few insertions, and when finished).
     SubmapUpdated {

@@ -41,6 +41,8 @@ pub struct ScanResult {
     pub score: f64,
     /// Points through each filter.
     pub points: PointCounts,
+    /// The points matched, tracking frame (at `local_pose`).
+    pub matched: Arc<Vec<Point2<f64>>>,
     /// Set when the scan became a node.
     pub insertion: Option<Insertion>,
 }
@@ -210,6 +212,7 @@ impl LocalSlam {
             local_pose,
             score,
             points,
+            matched: Arc::new(matching_points),
             insertion: None,
         };
         if self.motion_filter.is_similar(time_ns, &local_pose) {

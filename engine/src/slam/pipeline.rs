@@ -214,6 +214,7 @@ impl Slam {
             node,
             score: result.score,
             points: result.points,
+            scan: result.matched.clone(),
         });
         // The first scan is always a node, so every scan has one at or
         // before it.

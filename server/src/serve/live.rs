@@ -7,6 +7,7 @@
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 use mapwright_engine::eval::write_tum;
 use mapwright_engine::geometry::Rigid2;
@@ -15,7 +16,8 @@ use mapwright_engine::grid::ProbabilityGrid;
 use mapwright_engine::grid::export::{OccupancyMap, merge};
 use mapwright_engine::grid::submaps::Submap;
 use mapwright_engine::slam::Event;
-use mapwright_protocol::{Frame, LOOP_CLOSURES_PER_FRAME, Pose, encode};
+use mapwright_engine::slam::events::ScanPoints;
+use mapwright_protocol::{Frame, LOOP_CLOSURES_PER_FRAME, Pose, SCAN_INTERVAL_MS, encode};
 
 /// Insertions between submap snapshots sent by the engine.
 pub const SNAPSHOT_EVERY: usize = 10;
@@ -34,6 +36,10 @@ pub struct LiveMap {
     final_graph: bool,
     /// Loop closures: (node, submap, score).
     loop_closures: Vec<(u32, u32, f32)>,
+    /// The latest scan: time, local pose, matched points (tracking frame).
+    last_scan: Option<(i64, Rigid2, ScanPoints)>,
+    /// When a scan last went to live viewers.
+    scan_sent: Option<Instant>,
 }
 
 /// A submap grid as one byte per cell (see the protocol's cell encoding).
@@ -120,9 +126,15 @@ impl LiveMap {
             Event::Pose {
                 time_ns,
                 local_pose,
-                node: Some(n),
+                node,
+                scan,
                 ..
-            } if *n == self.local_nodes.len() => self.local_nodes.push((*time_ns, *local_pose)),
+            } => {
+                if *node == Some(self.local_nodes.len()) {
+                    self.local_nodes.push((*time_ns, *local_pose));
+                }
+                self.last_scan = Some((*time_ns, *local_pose, scan.clone()));
+            }
             Event::GraphOptimized {
                 nodes,
                 submaps,
@@ -154,15 +166,26 @@ impl LiveMap {
                 node,
                 score,
                 points,
-            } => vec![Item::frame(&Frame::Pose {
-                time_ns: *time_ns,
-                pose: pose(&(self.correction() * local_pose)),
-                node: node.map(|n| n as u32),
-                score: *score as f32,
-                points: points.matched as u32,
-                points_in: points.returns as u32,
-                points_voxel: points.voxel as u32,
-            })],
+                ..
+            } => {
+                let mut items = vec![Item::frame(&Frame::Pose {
+                    time_ns: *time_ns,
+                    pose: pose(&(self.correction() * local_pose)),
+                    node: node.map(|n| n as u32),
+                    score: *score as f32,
+                    points: points.matched as u32,
+                    points_in: points.returns as u32,
+                    points_voxel: points.voxel as u32,
+                })];
+                let interval = Duration::from_millis(SCAN_INTERVAL_MS);
+                if self.scan_sent.is_none_or(|t| t.elapsed() >= interval)
+                    && let Some(scan) = self.scan_frame()
+                {
+                    self.scan_sent = Some(Instant::now());
+                    items.push(Item::frame(&scan));
+                }
+                items
+            }
             Event::SubmapUpdated { id, .. } => self.tile(*id).map(Item::Tile).into_iter().collect(),
             Event::GraphOptimized { is_final, .. } => vec![self.graph_item(*is_final)],
             Event::LoopClosure {
@@ -263,7 +286,21 @@ impl LiveMap {
                 .chunks(LOOP_CLOSURES_PER_FRAME)
                 .map(|c| Item::frame(&Frame::LoopClosures(c.to_vec()))),
         );
+        out.extend(self.scan_frame().map(|f| Item::frame(&f)));
         out
+    }
+
+    /// The latest scan, placed by the current correction.
+    fn scan_frame(&self) -> Option<Frame> {
+        let (time_ns, local, points) = self.last_scan.as_ref()?;
+        // Centimetres; a point past ±327 m (none within a scanner's range)
+        // is clamped.
+        let cm = |v: f64| (v * 100.0).round().clamp(-32768.0, 32767.0) as i16;
+        Some(Frame::Scan {
+            time_ns: *time_ns,
+            pose: pose(&(self.correction() * local)),
+            points: points.iter().map(|p| (cm(p.x), cm(p.y))).collect(),
+        })
     }
 
     /// The local → global correction of the newest optimised node, applied
