@@ -439,15 +439,18 @@ impl App {
             }
             ui.separator();
             if let Some(id) = &self.selected {
-                for (label, file) in [
-                    ("PGM", "map.pgm"),
-                    ("YAML", "map.yaml"),
-                    ("PNG", "map.png"),
-                    ("TUM (nodes)", "trajectory.tum"),
-                    ("TUM (scans)", "scans.tum"),
-                ] {
-                    ui.hyperlink_to(label, format!("/api/sessions/{id}/{file}"));
-                }
+                // A menu: the bar has no room for a link per file.
+                ui.menu_button("Download", |ui| {
+                    for (label, file) in [
+                        ("map PGM", "map.pgm"),
+                        ("map YAML", "map.yaml"),
+                        ("map PNG", "map.png"),
+                        ("trajectory TUM (nodes)", "trajectory.tum"),
+                        ("trajectory TUM (every scan)", "scans.tum"),
+                    ] {
+                        ui.hyperlink_to(label, format!("/api/sessions/{id}/{file}"));
+                    }
+                });
             }
         });
     }
