@@ -13,16 +13,22 @@ use mapwright_protocol::{Frame, decode, tile_cells};
 use tokio_tungstenite::WebSocketStream;
 use tokio_tungstenite::tungstenite::Message;
 
+/// A file by its path from this crate's directory.
+fn read_file(relative: &str) -> Vec<u8> {
+    std::fs::read(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(relative)).unwrap()
+}
+
+/// The bundled sample log.
+fn sample() -> Vec<u8> {
+    read_file("../assets/sample/aces-first-300s.clf.gz")
+}
+
 /// Nodes and submaps the engine itself makes of the bundled sample: what
 /// every viewer's final graph must hold.
 fn sample_graph_size() -> (usize, usize) {
     static SIZE: std::sync::OnceLock<(usize, usize)> = std::sync::OnceLock::new();
     *SIZE.get_or_init(|| {
-        let bytes = std::fs::read(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../assets/sample/aces-first-300s.clf.gz"
-        ))
-        .unwrap();
+        let bytes = sample();
         let log = mapwright_engine::logs::open(&bytes[..]).unwrap();
         let r = slam::run_log(log, &SlamConfig::default(), &mut events::ignore()).unwrap();
         (r.trajectory.len(), r.submaps.len())
@@ -101,11 +107,7 @@ async fn a_viewer_watches_a_run_and_gets_the_final_state() {
     let url = format!("ws://{}/api/sessions/{id}/live", server.addr);
     let (mut ws, _) = tokio_tungstenite::connect_async(url).await.unwrap();
 
-    let sample = std::fs::read(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../assets/sample/aces-first-300s.clf.gz"
-    ))
-    .unwrap();
+    let sample = sample();
     let addr = server.addr.clone();
     let log_path = format!("/api/sessions/{id}/log");
     let upload = std::thread::spawn(move || http(&addr, "PUT", &log_path, &sample));
@@ -312,11 +314,7 @@ where
 async fn four_sessions_and_twenty_viewers() {
     let dir = tempfile::tempdir().unwrap();
     let server = start(dir.path());
-    let sample = std::fs::read(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../assets/sample/aces-first-300s.clf.gz"
-    ))
-    .unwrap();
+    let sample = sample();
     let mut viewers = Vec::new();
     let mut uploads = Vec::new();
     for k in 0..4 {
@@ -394,11 +392,7 @@ async fn a_slow_viewer_is_moved_to_a_snapshot_instead_of_queued() {
 
     // The whole of aces: its feed outgrows the kernel's socket buffers
     // (which hold all 3.7 MB of the bundled sample's).
-    let log = std::fs::read(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../shared/data/aces/aces.clf.gz"
-    ))
-    .unwrap();
+    let log = read_file("../../shared/data/aces/aces.clf.gz");
     let addr = server.addr.clone();
     let path = format!("/api/sessions/{id}/log");
     let upload = std::thread::spawn(move || http(&addr, "PUT", &path, &log).0);
