@@ -197,3 +197,43 @@ def test_a_log_given_as_a_tum_reference_asks_for_the_original(data, mapwright, t
     assert "is a log, not a TUM trajectory" in proc.stderr and "--original" in proc.stderr, proc.stderr
     proc = mapwright("eval", traj, "--reference", traj)
     assert "ATE: RMSE 0.0000 m" in proc.stdout, proc.stdout
+
+
+def test_eval_writes_each_poses_error_after_an_independent_alignment(mapwright, tmp_path):
+    # A reference curve, and an estimate that is it moved rigidly with a few
+    # centimetres of wobble: the per-pose errors must be what a 2D Umeyama
+    # alignment computed here gives, and their RMS the printed ATE.
+    ref, est = [], []
+    c, s = math.cos(0.4), math.sin(0.4)
+    for i in range(50):
+        x, y, th = 0.3 * i, 2.0 * math.sin(0.1 * i), 0.1 * i
+        wx, wy = 0.03 * math.sin(1.7 * i), 0.02 * math.cos(2.3 * i)
+        ref.append((1.0 + 0.1 * i, x, y, th))
+        est.append((1.0 + 0.1 * i, c * x - s * y + 3.0 + wx, s * x + c * y - 2.0 + wy, th + 0.4))
+
+    def tum(rows):
+        return "".join(f"{t:.9f} {x:.9f} {y:.9f} 0 0 0 {math.sin(a / 2):.12f} {math.cos(a / 2):.12f}\n" for t, x, y, a in rows)
+
+    (tmp_path / "ref.tum").write_text(tum(ref))
+    (tmp_path / "est.tum").write_text(tum(est))
+    errors = tmp_path / "errors.tsv"
+    proc = mapwright("eval", tmp_path / "est.tum", "--reference", tmp_path / "ref.tum", "--errors", errors)
+    rows = [list(map(float, line.split())) for line in errors.read_text().splitlines() if not line.startswith("#")]
+    assert len(rows) == 50
+    # Umeyama in 2D, no scale.
+    n = len(ref)
+    me = [sum(e[k] for e in est) / n for k in (1, 2)]
+    mr = [sum(r[k] for r in ref) / n for k in (1, 2)]
+    sxx = sum((r[1] - mr[0]) * (e[1] - me[0]) + (r[2] - mr[1]) * (e[2] - me[1]) for e, r in zip(est, ref))
+    sxy = sum((r[2] - mr[1]) * (e[1] - me[0]) - (r[1] - mr[0]) * (e[2] - me[1]) for e, r in zip(est, ref))
+    a = math.atan2(sxy, sxx)
+    ca, sa = math.cos(a), math.sin(a)
+    tx, ty = mr[0] - (ca * me[0] - sa * me[1]), mr[1] - (sa * me[0] + ca * me[1])
+    for row, e, r in zip(rows, est, ref):
+        ax, ay = ca * e[1] - sa * e[2] + tx, sa * e[1] + ca * e[2] + ty
+        assert abs(row[0] - r[0]) < 1e-6 and abs(row[5] - r[1]) < 1e-4 and abs(row[6] - r[2]) < 1e-4
+        assert abs(row[2] - ax) < 1e-4 and abs(row[3] - ay) < 1e-4, (row, ax, ay)
+        assert abs(row[1] - math.hypot(ax - r[1], ay - r[2])) < 1e-4
+    rmse = math.sqrt(sum(row[1] ** 2 for row in rows) / n)
+    assert 0.01 < rmse < 0.05, rmse
+    assert f"ATE: RMSE {rmse:.4f} m" in proc.stdout, (rmse, proc.stdout)

@@ -117,23 +117,59 @@ pub fn align(est: &[Vector2<f64>], reference: &[Vector2<f64>]) -> Rigid2 {
     rigid(t.x, t.y, angle)
 }
 
-/// ATE and RPE of `estimate` against `reference`, estimate interpolated at
-/// the reference times, after SE(2) alignment (as `evo` computes them).
-pub fn ate_rpe(estimate: &[(i64, Rigid2)], reference: &[(i64, Rigid2)]) -> Option<AteRpe> {
-    let pairs: Vec<(Rigid2, Rigid2)> = reference
+/// One reference pose and the estimate at its time, after alignment.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AlignedPose {
+    /// Time, ns.
+    pub time_ns: i64,
+    /// The estimate, interpolated and moved by the alignment.
+    pub estimate: Rigid2,
+    /// The reference pose.
+    pub reference: Rigid2,
+}
+
+impl AlignedPose {
+    /// Position error, m.
+    pub fn error_m(&self) -> f64 {
+        (self.estimate.translation.vector - self.reference.translation.vector).norm()
+    }
+}
+
+/// The estimate interpolated at the reference times and SE(2)-aligned to
+/// the reference; `None` if fewer than two reference times fall inside it.
+/// What ATE averages, pose by pose: where a run drifts from the reference.
+pub fn aligned_poses(
+    estimate: &[(i64, Rigid2)],
+    reference: &[(i64, Rigid2)],
+) -> Option<Vec<AlignedPose>> {
+    let pairs: Vec<(i64, Rigid2, Rigid2)> = reference
         .iter()
-        .filter_map(|&(t, r)| pose_at(estimate, t).map(|e| (e, r)))
+        .filter_map(|&(t, r)| pose_at(estimate, t).map(|e| (t, e, r)))
         .collect();
     if pairs.len() < 2 {
         return None;
     }
-    let est_pts: Vec<Vector2<f64>> = pairs.iter().map(|(e, _)| e.translation.vector).collect();
-    let ref_pts: Vec<Vector2<f64>> = pairs.iter().map(|(_, r)| r.translation.vector).collect();
+    let est_pts: Vec<Vector2<f64>> = pairs.iter().map(|p| p.1.translation.vector).collect();
+    let ref_pts: Vec<Vector2<f64>> = pairs.iter().map(|p| p.2.translation.vector).collect();
     let a = align(&est_pts, &ref_pts);
-    let errors: Vec<f64> = pairs
-        .iter()
-        .map(|(e, r)| ((a * e).translation.vector - r.translation.vector).norm())
-        .collect();
+    Some(
+        pairs
+            .into_iter()
+            .map(|(time_ns, e, reference)| AlignedPose {
+                time_ns,
+                estimate: a * e,
+                reference,
+            })
+            .collect(),
+    )
+}
+
+/// ATE and RPE of `estimate` against `reference`, estimate interpolated at
+/// the reference times, after SE(2) alignment (as `evo` computes them).
+pub fn ate_rpe(estimate: &[(i64, Rigid2)], reference: &[(i64, Rigid2)]) -> Option<AteRpe> {
+    let aligned = aligned_poses(estimate, reference)?;
+    let pairs: Vec<(Rigid2, Rigid2)> = aligned.iter().map(|p| (p.estimate, p.reference)).collect();
+    let errors: Vec<f64> = aligned.iter().map(AlignedPose::error_m).collect();
     let n = errors.len() as f64;
     let (mut st, mut sr) = (0.0, 0.0);
     for w in pairs.windows(2) {

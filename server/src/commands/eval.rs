@@ -21,6 +21,11 @@ pub struct Args {
     /// For a CARMEN reference: the raw log, to match scans by content.
     #[arg(long, requires = "reference")]
     pub original: Option<PathBuf>,
+    /// With --reference: write each matched pose's error to this file
+    /// (TSV: time, error, aligned estimate x y θ, reference x y θ), to see where
+    /// a run leaves the reference.
+    #[arg(long, requires = "reference")]
+    pub errors: Option<PathBuf>,
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
@@ -66,6 +71,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let reference = super::load_reference(path, args.original.as_deref())?;
     let r = eval::ate_rpe(&traj, &reference)
         .context("fewer than two reference poses fall inside the trajectory")?;
+    if let Some(out) = &args.errors {
+        write_errors(out, &traj, &reference)?;
+    }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&r)?);
     } else {
@@ -84,4 +92,30 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+fn write_errors(
+    out: &std::path::Path,
+    estimate: &eval::Trajectory,
+    reference: &eval::Trajectory,
+) -> anyhow::Result<()> {
+    use std::fmt::Write;
+    let aligned = eval::trajectory::aligned_poses(estimate, reference).unwrap_or_default();
+    let mut text = String::from("# t error_m x y theta ref_x ref_y ref_theta\n");
+    for p in &aligned {
+        let (e, r) = (p.estimate.translation, p.reference.translation);
+        let _ = writeln!(
+            text,
+            "{:.6} {:.4} {:.4} {:.4} {:.5} {:.4} {:.4} {:.5}",
+            p.time_ns as f64 * 1e-9,
+            p.error_m(),
+            e.x,
+            e.y,
+            p.estimate.rotation.angle(),
+            r.x,
+            r.y,
+            p.reference.rotation.angle()
+        );
+    }
+    std::fs::write(out, text).with_context(|| format!("cannot write {}", out.display()))
 }
