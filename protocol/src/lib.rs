@@ -13,8 +13,9 @@
 //!
 //! A viewer gets a snapshot on connect — [`Frame::Session`], every submap as
 //! a full [`Frame::Submap`], [`Frame::Graph`] with all node poses, the loop
-//! closures, the latest [`Frame::Scan`], then [`Frame::SnapshotEnd`] — and
-//! incremental frames after that.
+//! closures, the latest [`Frame::Scan`], the run's diagnostics so far in
+//! [`Frame::History`], then [`Frame::SnapshotEnd`] — and incremental frames
+//! after that.
 //! A viewer that falls behind is sent a fresh snapshot instead of the
 //! frames it missed. New frame kinds are appended (older decoders reject
 //! them with [`DecodeError`]); any other change bumps [`VERSION`].
@@ -192,6 +193,129 @@ pub enum Frame {
         /// Points in the scan's frame at `pose`, centimetres.
         points: Vec<(i16, i16)>,
     },
+    /// In a snapshot, the diagnostics of the run so far — what its
+    /// [`Frame::Pose`]s and [`Frame::Filter`]s said — so that a viewer who
+    /// joins late, or opens a finished session, can plot them. Each series
+    /// is a [`Thinned`] of at most [`MAX_HISTORY`] entries and
+    /// sent in frames of at most [`HISTORY_PER_FRAME`] entries of each.
+    History {
+        /// One entry per matched scan.
+        scans: Vec<ScanRecord>,
+        /// One entry per filter update.
+        filter: Vec<FilterRecord>,
+    },
+}
+
+/// A matched scan in a [`Frame::History`]: its [`Frame::Pose`] without the
+/// pose.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ScanRecord {
+    /// Scan time, ns.
+    pub time_ns: i64,
+    /// Match score.
+    pub score: f32,
+    /// Points used for matching.
+    pub points: u32,
+    /// Returns after the range filter.
+    pub points_in: u32,
+    /// After the fine voxel filter.
+    pub points_voxel: u32,
+}
+
+/// A filter update in a [`Frame::History`]: the part of its
+/// [`Frame::Filter`] a viewer plots.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FilterRecord {
+    /// Update time, ns.
+    pub time_ns: i64,
+    /// An odometry update (else a matched pose).
+    pub odometry: bool,
+    /// Normalised innovation squared.
+    pub nis: f64,
+    /// The χ² bound, if the filter gates.
+    pub nis_bound: Option<f64>,
+    /// The gate fired.
+    pub gated: bool,
+    /// diag R, first term.
+    pub r0: f64,
+    /// diag Q, first velocity term (index 3).
+    pub q_v: f64,
+}
+
+/// Most entries of each series a [`Frame::History`] covers.
+pub const MAX_HISTORY: usize = 20_000;
+
+/// Most entries of each series in one [`Frame::History`] (≈ 130 kB).
+pub const HISTORY_PER_FRAME: usize = 5_000;
+
+/// A series kept to at most `cap` entries, evenly spaced: when it is full
+/// every other entry is dropped, and from then on every other new one (the
+/// stride doubles), so a long run keeps its whole span at a coarser step.
+///
+/// ```
+/// let mut s = mapwright_protocol::Thinned::new(4);
+/// for i in 0..10 {
+///     s.push(i);
+/// }
+/// assert_eq!(&s[..], &[0, 4, 8]);
+/// ```
+#[derive(Debug, Clone, PartialEq)]
+pub struct Thinned<T> {
+    items: Vec<T>,
+    cap: usize,
+    stride: usize,
+    skipped: usize,
+}
+
+impl<T> Thinned<T> {
+    /// An empty series of at most `cap` (at least 2) entries.
+    pub fn new(cap: usize) -> Self {
+        Self {
+            items: Vec::new(),
+            cap: cap.max(2),
+            stride: 1,
+            skipped: 0,
+        }
+    }
+
+    /// Offers the next entry; it is kept if it falls on the stride.
+    pub fn push(&mut self, item: T) {
+        if self.skipped + 1 < self.stride {
+            self.skipped += 1;
+            return;
+        }
+        self.skipped = 0;
+        if self.items.len() >= self.cap {
+            let mut i = 0;
+            self.items.retain(|_| {
+                i += 1;
+                i % 2 == 1
+            });
+            self.stride *= 2;
+        }
+        self.items.push(item);
+    }
+
+    /// Empties the series (and resets the stride).
+    pub fn clear(&mut self) {
+        self.items.clear();
+        self.stride = 1;
+        self.skipped = 0;
+    }
+}
+
+/// A [`Thinned`] of [`MAX_HISTORY`] entries.
+impl<T> Default for Thinned<T> {
+    fn default() -> Self {
+        Self::new(MAX_HISTORY)
+    }
+}
+
+impl<T> std::ops::Deref for Thinned<T> {
+    type Target = [T];
+    fn deref(&self) -> &[T] {
+        &self.items
+    }
 }
 
 /// Least time between two [`Frame::Scan`]s of a session, ms.
@@ -376,11 +500,46 @@ mod tests {
                 },
                 points: vec![(150, -20), (i16::MIN, i16::MAX)],
             },
+            Frame::History {
+                scans: vec![ScanRecord {
+                    time_ns: 12,
+                    score: 0.6,
+                    points: 170,
+                    points_in: 361,
+                    points_voxel: 290,
+                }],
+                filter: vec![FilterRecord {
+                    time_ns: 13,
+                    odometry: true,
+                    nis: 2.5,
+                    nis_bound: None,
+                    gated: true,
+                    r0: 0.01,
+                    q_v: 0.2,
+                }],
+            },
         ];
         for f in frames {
             let bytes = encode(&f);
             assert_eq!(bytes[0], VERSION);
             assert_eq!(decode(&bytes).unwrap(), f);
+        }
+    }
+
+    #[test]
+    fn a_thinned_series_keeps_its_span_evenly_under_the_cap() {
+        for n in [99, 1000, 12_345] {
+            let mut s = Thinned::new(100);
+            for i in 0..n {
+                s.push(i);
+                assert!(s.len() <= 100);
+            }
+            // The start is kept, the end within one stride, the spacing even.
+            let step = s[1] - s[0];
+            assert_eq!(s[0], 0);
+            assert!(n - 1 - s[s.len() - 1] < step, "{n}: ends at {:?}", s.last());
+            assert!(s.windows(2).all(|w| w[1] - w[0] == step), "{n}");
+            assert!(s.len() > 45, "{n}: {} kept", s.len());
         }
     }
 

@@ -9,7 +9,7 @@ use std::process::{Child, Command, Stdio};
 
 use futures_util::StreamExt;
 use mapwright_engine::slam::{self, SlamConfig, events};
-use mapwright_protocol::{Frame, decode, tile_cells};
+use mapwright_protocol::{Frame, ScanRecord, decode, tile_cells};
 use tokio_tungstenite::WebSocketStream;
 use tokio_tungstenite::tungstenite::Message;
 
@@ -188,6 +188,62 @@ async fn a_viewer_watches_a_run_and_gets_the_final_state() {
         })
         .sum();
     assert!(batched >= loops, "{batched} in the snapshot, {loops} live");
+    // ... and the diagnostics of every scan: one record per live pose, the
+    // same figures (the sample is under the history's cap).
+    let records = |frames: &[Frame]| -> Vec<ScanRecord> {
+        frames
+            .iter()
+            .flat_map(|f| match f {
+                Frame::History { scans, .. } => scans.clone(),
+                _ => Vec::new(),
+            })
+            .collect()
+    };
+    let live_records: Vec<ScanRecord> = live
+        .iter()
+        .filter_map(|f| match f {
+            Frame::Pose {
+                time_ns,
+                score,
+                points,
+                points_in,
+                points_voxel,
+                ..
+            } => Some(ScanRecord {
+                time_ns: *time_ns,
+                score: *score,
+                points: *points,
+                points_in: *points_in,
+                points_voxel: *points_voxel,
+            }),
+            _ => None,
+        })
+        .collect();
+    // Every matched scan has its record (scans.tum has a line per matched
+    // scan), in time order; every pose seen live is among them, as sent (a
+    // viewer moved to a snapshot misses some live).
+    let (status, scans_tum) = http(
+        &server.addr,
+        "GET",
+        &format!("/api/sessions/{id}/scans.tum"),
+        b"",
+    );
+    assert_eq!(status, 200);
+    let matched = String::from_utf8(scans_tum).unwrap().lines().count();
+    let complete = |got: &[ScanRecord]| {
+        assert_eq!(got.len(), matched, "records for {matched} matched scans");
+        assert!(got.windows(2).all(|w| w[0].time_ns < w[1].time_ns));
+        let by_time: HashMap<i64, &ScanRecord> = got.iter().map(|r| (r.time_ns, r)).collect();
+        let missing = live_records
+            .iter()
+            .filter(|r| by_time.get(&r.time_ns) != Some(r))
+            .count();
+        assert_eq!(missing, 0, "of {} live poses", live_records.len());
+    };
+    complete(&records(last));
+    // A viewer who comes after the run gets them from the stored snapshot.
+    let (later, _) = watch(format!("ws://{}/api/sessions/{id}/live", server.addr)).await;
+    complete(&records(&later));
 
     // Replaying the live tiles (deltas on their bases) gives, for every
     // finished submap, exactly the cells the final snapshot sends whole.

@@ -1,11 +1,12 @@
 // End to end in headless Chromium: open the page, upload the sample log
 // through the app's upload button (the page's file input), wait for the run
 // to finish, check the map shows occupied cells and the test hook's state,
-// open the diagnostics, download the PGM and parse it, and open the session
+// open the diagnostics, run the same log in the other mode and see its
+// diagnostics overlaid, download the PGM and parse it, and open the session
 // again by its shared URL. Screenshots go to $MAPWRIGHT_ARTIFACTS
 // (default out/browser).
 import assert from 'node:assert/strict';
-import { mkdirSync } from 'node:fs';
+import { mkdirSync, readFileSync } from 'node:fs';
 import { join } from 'node:path';
 import { center, countDarkPixels, launch, root, startServer, state, waitForState } from './lib.mjs';
 
@@ -111,6 +112,33 @@ try {
   const [, , w, h] = s.rects.diagnostics;
   assert.ok(w > 200 && h > 200, `diagnostics window ${w}×${h}`);
   await page.screenshot({ path: join(artifacts, 'diagnostics.png') });
+
+  // The same log in the other mode (through the API): the open diagnostics
+  // overlay its run on the selected one's.
+  const name = s.sessions.find((x) => x.id === id).name;
+  const created = await fetch(`${server.url}/api/sessions`, {
+    method: 'POST',
+    headers: { 'content-type': 'application/json' },
+    body: JSON.stringify({ name, mode: 'improved' }),
+  });
+  assert.equal(created.status, 201);
+  const improved = (await created.json()).id;
+  const put = await fetch(`${server.url}/api/sessions/${improved}/log`, { method: 'PUT', body: readFileSync(sample) });
+  assert.ok(put.ok, `upload of the improved run: HTTP ${put.status}`);
+  s = await waitForState(
+    page,
+    (s) => s.overlay && s.overlay.id === improved && s.overlay.filter_points > 0
+      && s.sessions.some((x) => x.id === improved && x.state === 'finished'),
+    'the improved run overlaid on the diagnostics',
+    180000,
+  );
+  // Both feeds end with their final snapshot, which carries every scan's
+  // diagnostics: the same log, the same scans matched in both modes.
+  s = await waitForState(page, (s) => s.overlay.scans === s.scans, 'the overlay to fill', 30000);
+  assert.ok(s.scans > 1000, `${s.scans} scans plotted`);
+  assert.equal(s.selected, id, 'the selection stays on the baseline run');
+  console.log(`overlay: ${s.overlay.scans} scans, ${s.overlay.filter_points} filter updates of the improved run`);
+  await page.screenshot({ path: join(artifacts, 'diagnostics-overlay.png') });
 
   // Download the PGM (what the PGM button links to) and parse it.
   const pgm = Buffer.from(await (await fetch(`${server.url}/api/sessions/${id}/map.pgm`)).arrayBuffer());

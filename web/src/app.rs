@@ -6,7 +6,7 @@ use egui::{Color32, Rect};
 use egui_plot::{HLine, Legend, Line, Plot, PlotPoints};
 
 use crate::map_view::{Drawn, MapView};
-use crate::model::{LiveMap, SessionRow};
+use crate::model::{LiveMap, SessionRow, sibling};
 
 /// A panel's frame without its fill: the canvas's clear colour is the
 /// panels' background. On a software rasteriser (WebGL2 on SwiftShader)
@@ -23,6 +23,8 @@ pub enum Incoming {
     Sessions(Vec<SessionRow>),
     /// A live-view frame of the selected session.
     Frame(Vec<u8>),
+    /// A live-view frame of the session overlaid on the diagnostics.
+    OverlayFrame(Vec<u8>),
     /// A request failed.
     Error(String),
 }
@@ -48,6 +50,9 @@ pub trait Backend {
     fn fetch_sessions(&mut self);
     /// Opens the live view of a session (closing any other).
     fn open_live(&mut self, id: &str);
+    /// Opens the live view of the session overlaid on the diagnostics
+    /// (closing any other); `None` closes it.
+    fn open_overlay(&mut self, id: Option<&str>);
     /// Opens the file picker; the chosen log is uploaded into a new session.
     fn pick_and_upload(&mut self, mode: &str);
     /// Deletes a session.
@@ -82,6 +87,12 @@ fn rect4(r: Rect) -> [f32; 4] {
     [r.min.x, r.min.y, r.width(), r.height()]
 }
 
+/// A second run whose diagnostics are plotted beside the selected one's.
+struct Overlay {
+    id: String,
+    live: LiveMap,
+}
+
 /// The Mapwright web app.
 pub struct App {
     backend: Box<dyn Backend>,
@@ -102,6 +113,11 @@ pub struct App {
     rects: Rects,
     playing: bool,
     opened_upload: Option<String>,
+    overlay: Option<Overlay>,
+    /// The overlay follows [`sibling`] until the user picks one.
+    overlay_auto: bool,
+    /// The timeline's slider is in log seconds, not nodes.
+    scrub_by_time: bool,
 }
 
 impl App {
@@ -124,6 +140,9 @@ impl App {
             rects: Rects::default(),
             playing: false,
             opened_upload: None,
+            overlay: None,
+            overlay_auto: true,
+            scrub_by_time: false,
         };
         if let Some(id) = session {
             app.select(id);
@@ -140,6 +159,34 @@ impl App {
         self.live = LiveMap::default();
         self.view.reset();
         self.selected = Some(id);
+        self.set_overlay(None);
+        self.overlay_auto = true;
+    }
+
+    fn set_overlay(&mut self, id: Option<String>) {
+        if self.overlay.as_ref().map(|o| &o.id) == id.as_ref() {
+            return;
+        }
+        self.backend.open_overlay(id.as_deref());
+        self.overlay = id.map(|id| Overlay {
+            id,
+            live: LiveMap::default(),
+        });
+    }
+
+    /// With the diagnostics open, the same log's run in the other mode is
+    /// overlaid, unless the user chose otherwise.
+    fn follow_sibling(&mut self) {
+        if !(self.show_diagnostics && self.overlay_auto) {
+            return;
+        }
+        let Some(selected) = &self.selected else {
+            return;
+        };
+        let id = sibling(&self.sessions, selected).map(|s| s.id.clone());
+        if id.is_some() {
+            self.set_overlay(id);
+        }
     }
 
     fn receive(&mut self) {
@@ -154,9 +201,19 @@ impl App {
                         self.live = LiveMap::default();
                         self.backend.set_location(None);
                     }
+                    if let Some(o) = &self.overlay
+                        && !rows.iter().any(|r| r.id == o.id)
+                    {
+                        self.set_overlay(None);
+                    }
                     self.sessions = rows;
                 }
                 Incoming::Frame(bytes) => self.live.apply_bytes(&bytes),
+                Incoming::OverlayFrame(bytes) => {
+                    if let Some(o) = &mut self.overlay {
+                        o.live.apply_bytes(&bytes);
+                    }
+                }
                 Incoming::Error(e) => self.error = Some(e),
             }
         }
@@ -177,6 +234,12 @@ impl App {
             "snapshot_done": self.live.snapshot_done,
             "final_graph": self.live.final_graph,
             "filter_points": self.live.filter.len(),
+            "scans": self.live.scans.len(),
+            "overlay": self.overlay.as_ref().map(|o| serde_json::json!({
+                "id": o.id,
+                "scans": o.live.scans.len(),
+                "filter_points": o.live.filter.len(),
+            })),
             "frame_ms": self.frame_ms,
             "ui_ms": self.ui_ms,
             "diagnostics_open": self.show_diagnostics,
@@ -217,6 +280,7 @@ impl App {
             self.last_poll_s = now;
         }
         self.receive();
+        self.follow_sibling();
         // A finished upload opens its session, once.
         if let Some(id) = self.backend.upload().and_then(|u| u.id)
             && self.opened_upload.as_deref() != Some(id.as_str())
@@ -407,12 +471,35 @@ impl App {
                 }
             }
             let mut k = self.view.until_node.unwrap_or(n).min(n);
-            let slider = ui.add(
-                egui::Slider::new(&mut k, 0..=n.max(1))
-                    .text("node")
-                    .clamping(egui::SliderClamping::Always),
-            );
-            if slider.changed() {
+            let duration = self.live.node_time_s(n.saturating_sub(1)).unwrap_or(0.0);
+            // Scrub by node, or by log time (nodes come unevenly: a robot
+            // that stands adds none).
+            ui.selectable_value(&mut self.scrub_by_time, false, "node");
+            ui.selectable_value(&mut self.scrub_by_time, true, "time");
+            let changed = if self.scrub_by_time {
+                let mut secs = match k {
+                    0 => 0.0,
+                    k => self.live.node_time_s(k - 1).unwrap_or(duration),
+                };
+                let slider = ui.add(
+                    egui::Slider::new(&mut secs, 0.0..=duration.max(1.0))
+                        .suffix(" s")
+                        .fixed_decimals(1)
+                        .clamping(egui::SliderClamping::Always),
+                );
+                k = if secs >= duration {
+                    n
+                } else {
+                    self.live.nodes_until_s(secs)
+                };
+                slider.changed()
+            } else {
+                ui.add(
+                    egui::Slider::new(&mut k, 0..=n.max(1)).clamping(egui::SliderClamping::Always),
+                )
+                .changed()
+            };
+            if changed {
                 self.view.until_node = (k < n).then_some(k);
                 self.playing = false;
             }
@@ -421,11 +508,12 @@ impl App {
                 self.view.until_node = (next < n).then_some(next);
                 self.playing = next < n;
             }
-            if let Some(t) = self.live.nodes.get(k.saturating_sub(1)).map(|(t, _)| *t)
-                && let Some(first) = self.live.nodes.first().map(|(t, _)| *t)
-            {
-                ui.label(format!("t = {:.1} s", (t - first) as f64 * 1e-9));
-            }
+            let shown = self.view.until_node.unwrap_or(n).min(n);
+            let t = self
+                .live
+                .node_time_s(shown.saturating_sub(1))
+                .unwrap_or(0.0);
+            ui.label(format!("node {shown} of {n}, t = {t:.1} s"));
             ui.separator();
             let layers = &mut self.view.layers;
             ui.checkbox(&mut layers.submaps, "submaps");
@@ -456,73 +544,170 @@ impl App {
     }
 
     fn diagnostics(&mut self, ui: &mut egui::Ui) {
-        let filter = &self.live.filter;
-        if filter.is_empty() {
-            ui.label(
-                "No filter updates: this run's motion model is the extrapolator (baseline mode).",
-            );
-        } else {
-            ui.label("AUKF normalised innovation squared (odometry) and its χ² bound");
-            let nis: Vec<[f64; 2]> = filter
+        self.overlay_choice(ui);
+        let mode_of = |id: &str| {
+            self.sessions
                 .iter()
-                .filter(|f| f.odometry)
-                .map(|f| [f.t, f.nis])
-                .collect();
-            let bound = filter.iter().find_map(|f| f.bound);
+                .find(|s| s.id == id)
+                .map_or_else(|| id.to_string(), |s| s.mode.clone())
+        };
+        let mut runs: Vec<(String, &LiveMap)> = Vec::new();
+        if let Some(id) = &self.selected {
+            runs.push((mode_of(id), &self.live));
+        }
+        if let Some(o) = &self.overlay {
+            let mut label = mode_of(&o.id);
+            if runs.iter().any(|(l, _)| *l == label) {
+                label = format!("{label}, overlay");
+            }
+            runs.push((label, &o.live));
+        }
+        let filtered: Vec<&(String, &LiveMap)> =
+            runs.iter().filter(|(_, l)| !l.filter.is_empty()).collect();
+        if filtered.is_empty() {
+            ui.label("No filter updates: the extrapolator (baseline mode) has none.");
+        } else {
+            // A log without an IMU drives the filter by its odometry and
+            // updates it with matched poses only; one with an IMU updates
+            // it with both.
+            let sensors = [(true, "odometry"), (false, "pose")];
+            let present = |odometry: bool| {
+                filtered
+                    .iter()
+                    .any(|(_, l)| l.filter.iter().any(|f| f.odometry == odometry))
+            };
+            ui.label("AUKF normalised innovation squared per measurement, and its χ² bound");
             Plot::new("nis")
-                .height(120.0)
+                .height(110.0)
                 .legend(Legend::default())
                 .show(ui, |p| {
-                    p.line(Line::new("NIS", PlotPoints::from(nis)));
-                    if let Some(b) = bound {
-                        p.hline(HLine::new("χ² bound", b));
+                    for (odometry, sensor) in sensors.into_iter().filter(|(o, _)| present(*o)) {
+                        for (label, l) in &filtered {
+                            let nis: Vec<[f64; 2]> = l
+                                .filter
+                                .iter()
+                                .filter(|f| f.odometry == odometry)
+                                .map(|f| [f.t, f.nis])
+                                .collect();
+                            p.line(Line::new(
+                                format!("NIS {sensor} ({label})"),
+                                PlotPoints::from(nis),
+                            ));
+                        }
+                        let bound = filtered.iter().find_map(|(_, l)| {
+                            l.filter
+                                .iter()
+                                .find(|f| f.odometry == odometry)
+                                .and_then(|f| f.bound)
+                        });
+                        if let Some(b) = bound {
+                            p.hline(HLine::new(format!("χ² bound ({sensor})"), b));
+                        }
                     }
                 });
-            ui.label("Adapted noise: R (odometry v) and Q (v)");
-            let r: Vec<[f64; 2]> = filter
-                .iter()
-                .filter(|f| f.odometry)
-                .map(|f| [f.t, f.r0])
-                .collect();
-            let q: Vec<[f64; 2]> = filter.iter().map(|f| [f.t, f.q_v]).collect();
+            ui.label("Adapted noise: R (first term, per measurement) and Q (v)");
             Plot::new("noise")
-                .height(100.0)
+                .height(90.0)
                 .legend(Legend::default())
                 .show(ui, |p| {
-                    p.line(Line::new("R v", PlotPoints::from(r)));
-                    p.line(Line::new("Q v", PlotPoints::from(q)));
+                    for (label, l) in &filtered {
+                        for (odometry, sensor) in sensors {
+                            let r: Vec<[f64; 2]> = l
+                                .filter
+                                .iter()
+                                .filter(|f| f.odometry == odometry)
+                                .map(|f| [f.t, f.r0])
+                                .collect();
+                            if !r.is_empty() {
+                                p.line(Line::new(
+                                    format!("R {sensor} ({label})"),
+                                    PlotPoints::from(r),
+                                ));
+                            }
+                        }
+                        let q: Vec<[f64; 2]> = l.filter.iter().map(|f| [f.t, f.q_v]).collect();
+                        p.line(Line::new(format!("Q v ({label})"), PlotPoints::from(q)));
+                    }
                 });
         }
-        ui.label("Points per scan through each filter");
-        let scans = &self.live.scans;
-        let series = |f: fn(&crate::model::ScanPoint) -> f64| -> Vec<[f64; 2]> {
-            scans.iter().map(|s| [s.t, f(s)]).collect()
+        let series = |l: &LiveMap, f: fn(&crate::model::ScanPoint) -> f64| -> Vec<[f64; 2]> {
+            l.scans.iter().map(|s| [s.t, f(s)]).collect()
         };
+        ui.label("Points per scan through each filter");
         Plot::new("points")
-            .height(120.0)
+            .height(110.0)
             .legend(Legend::default())
             .show(ui, |p| {
-                p.line(Line::new(
-                    "range filter",
-                    PlotPoints::from(series(|s| f64::from(s.points_in))),
-                ));
-                p.line(Line::new(
-                    "voxel",
-                    PlotPoints::from(series(|s| f64::from(s.points_voxel))),
-                ));
-                p.line(Line::new(
-                    "matched",
-                    PlotPoints::from(series(|s| f64::from(s.points))),
-                ));
+                for (label, l) in &runs {
+                    // The range and voxel filters are the same in both
+                    // modes: one run's are enough.
+                    if std::ptr::eq(*l, &self.live) {
+                        p.line(Line::new(
+                            "range filter",
+                            PlotPoints::from(series(l, |s| f64::from(s.points_in))),
+                        ));
+                        p.line(Line::new(
+                            "voxel",
+                            PlotPoints::from(series(l, |s| f64::from(s.points_voxel))),
+                        ));
+                    }
+                    p.line(Line::new(
+                        format!("matched ({label})"),
+                        PlotPoints::from(series(l, |s| f64::from(s.points))),
+                    ));
+                }
             });
         ui.label("Scan-matching score");
-        Plot::new("score").height(100.0).show(ui, |p| {
-            p.line(Line::new("score", PlotPoints::from(series(|s| s.score))));
+        Plot::new("score")
+            .height(90.0)
+            .legend(Legend::default())
+            .show(ui, |p| {
+                for (label, l) in &runs {
+                    p.line(Line::new(
+                        format!("score ({label})"),
+                        PlotPoints::from(series(l, |s| s.score)),
+                    ));
+                }
+            });
+        for (label, l) in &runs {
+            if let Some((_, log_s, scans, rtf)) = l.progress {
+                ui.label(format!(
+                    "{label}: {scans} scans, {log_s:.0} s of log, {rtf:.1}× real time"
+                ));
+            }
+        }
+    }
+
+    /// The overlay picker: the same log's other run by default, any other
+    /// session that has run, or none.
+    fn overlay_choice(&mut self, ui: &mut egui::Ui) {
+        let current = self.overlay.as_ref().map(|o| o.id.clone());
+        let name_of = |id: &str| {
+            self.sessions
+                .iter()
+                .find(|s| s.id == id)
+                .map_or_else(|| id.to_string(), |s| format!("{} ({})", s.name, s.mode))
+        };
+        let mut choice = current.clone();
+        ui.horizontal(|ui| {
+            ui.label("Overlay");
+            egui::ComboBox::from_id_salt("overlay")
+                .selected_text(current.as_deref().map_or("none".into(), name_of))
+                .show_ui(ui, |ui| {
+                    ui.selectable_value(&mut choice, None, "none");
+                    for s in &self.sessions {
+                        let ran =
+                            matches!(s.state.as_str(), "finished" | "running" | "interrupted");
+                        if ran && Some(&s.id) != self.selected.as_ref() {
+                            let label = format!("{} ({})", s.name, s.mode);
+                            ui.selectable_value(&mut choice, Some(s.id.clone()), label);
+                        }
+                    }
+                });
         });
-        if let Some((_, log_s, scans, rtf)) = self.live.progress {
-            ui.label(format!(
-                "{scans} scans, {log_s:.0} s of log, {rtf:.1}× real time"
-            ));
+        if choice != current {
+            self.overlay_auto = false;
+            self.set_overlay(choice);
         }
     }
 }

@@ -4,7 +4,7 @@
 
 use std::collections::BTreeMap;
 
-use mapwright_protocol::{self as protocol, Frame, Pose, Tile};
+use mapwright_protocol::{self as protocol, FilterRecord, Frame, Pose, ScanRecord, Thinned, Tile};
 
 /// `GET /api/sessions`.
 #[derive(Debug, Clone, Default, PartialEq, serde::Deserialize)]
@@ -30,6 +30,26 @@ pub struct SessionRow {
     /// Where the run is.
     #[serde(default)]
     pub progress: Option<Progress>,
+}
+
+/// The run to overlay on `selected`'s diagnostics: the same log in the
+/// other mode — a session of the same name and another mode, a finished one
+/// before a running one, the newest first. Runs that failed or have not
+/// started have nothing to plot.
+pub fn sibling<'a>(sessions: &'a [SessionRow], selected: &str) -> Option<&'a SessionRow> {
+    let me = sessions.iter().find(|s| s.id == selected)?;
+    let rank = |s: &SessionRow| match s.state.as_str() {
+        "finished" => Some(2),
+        "running" | "interrupted" => Some(1),
+        _ => None,
+    };
+    sessions
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| s.name == me.name && s.mode != me.mode)
+        .filter_map(|(i, s)| rank(s).map(|r| ((r, i), s)))
+        .max_by_key(|(key, _)| *key)
+        .map(|(_, s)| s)
 }
 
 /// A session's progress.
@@ -100,9 +120,6 @@ pub struct ScanPoint {
     pub points: u32,
 }
 
-/// Most diagnostics points kept per series (older ones are thinned out).
-const MAX_SERIES: usize = 20_000;
-
 /// One session's map, as the live view has told it so far.
 #[derive(Debug, Default)]
 pub struct LiveMap {
@@ -119,9 +136,9 @@ pub struct LiveMap {
     /// The latest scan's matched points, world metres.
     pub scan: Vec<[f64; 2]>,
     /// The filter updates.
-    pub filter: Vec<FilterPoint>,
+    pub filter: Thinned<FilterPoint>,
     /// The matched scans.
-    pub scans: Vec<ScanPoint>,
+    pub scans: Thinned<ScanPoint>,
     /// Last progress frame: percent, log time, scans, real-time factor.
     pub progress: Option<(Option<f64>, f64, u64, f64)>,
     /// The snapshot has arrived in full.
@@ -135,19 +152,23 @@ pub struct LiveMap {
     revision: u64,
 }
 
-fn push_capped<T>(series: &mut Vec<T>, item: T) {
-    if series.len() >= MAX_SERIES {
-        // Keep every other point: the plot keeps its shape over a long run.
-        let mut i = 0;
-        series.retain(|_| {
-            i += 1;
-            i % 2 == 0
-        });
-    }
-    series.push(item);
-}
-
 impl LiveMap {
+    /// The time of node `k` (0-based), s since the first node.
+    pub fn node_time_s(&self, k: usize) -> Option<f64> {
+        let first = self.nodes.first()?.0;
+        Some((self.nodes.get(k)?.0 - first) as f64 * 1e-9)
+    }
+
+    /// How many nodes the trajectory has `secs` after its first node (the
+    /// timeline scrubbed by time). Nodes are in time order.
+    pub fn nodes_until_s(&self, secs: f64) -> usize {
+        let Some(first) = self.nodes.first().map(|n| n.0) else {
+            return 0;
+        };
+        self.nodes
+            .partition_point(|(t, _)| ((t - first) as f64 * 1e-9) <= secs)
+    }
+
     /// Applies one binary frame; a frame that does not decode is counted
     /// and dropped.
     pub fn apply_bytes(&mut self, bytes: &[u8]) {
@@ -176,16 +197,20 @@ impl LiveMap {
                 | Frame::Progress { .. }
                 | Frame::Pose { node: None, .. }
                 | Frame::Scan { .. }
+                | Frame::History { .. }
         ) {
             self.revision += 1;
         }
         match frame {
             Frame::Session(info) => {
-                // A snapshot follows: it resends every node and loop
-                // closure (submaps are replaced tile by tile).
+                // A snapshot follows: it resends every node, loop closure
+                // and the diagnostics so far (submaps are replaced tile by
+                // tile).
                 self.nodes.clear();
                 self.loop_closures.clear();
                 self.scan.clear();
+                self.scans.clear();
+                self.filter.clear();
                 self.snapshot_done = false;
                 self.final_graph = false;
                 self.session = Some(info);
@@ -203,17 +228,13 @@ impl LiveMap {
                 if node.is_some_and(|n| n as usize == self.nodes.len()) {
                     self.nodes.push((time_ns, pose));
                 }
-                let t = self.seconds(time_ns);
-                push_capped(
-                    &mut self.scans,
-                    ScanPoint {
-                        t,
-                        score: f64::from(score),
-                        points_in,
-                        points_voxel,
-                        points,
-                    },
-                );
+                self.push_scan(ScanRecord {
+                    time_ns,
+                    score,
+                    points,
+                    points_in,
+                    points_voxel,
+                });
             }
             Frame::Submap(tile) => self.apply_tile(tile),
             Frame::Graph {
@@ -246,20 +267,22 @@ impl LiveMap {
                 q_diag,
                 r_diag,
                 ..
-            } => {
-                let t = self.seconds(time_ns);
-                push_capped(
-                    &mut self.filter,
-                    FilterPoint {
-                        t,
-                        nis,
-                        bound: nis_bound,
-                        gated,
-                        odometry: sensor == "odometry",
-                        r0: r_diag.first().copied().unwrap_or(0.0),
-                        q_v: q_diag.get(3).copied().unwrap_or(0.0),
-                    },
-                );
+            } => self.push_filter(FilterRecord {
+                time_ns,
+                odometry: sensor == "odometry",
+                nis,
+                nis_bound,
+                gated,
+                r0: r_diag.first().copied().unwrap_or(0.0),
+                q_v: q_diag.get(3).copied().unwrap_or(0.0),
+            }),
+            Frame::History { scans, filter } => {
+                for r in scans {
+                    self.push_scan(r);
+                }
+                for r in filter {
+                    self.push_filter(r);
+                }
             }
             Frame::Progress {
                 percent,
@@ -279,6 +302,30 @@ impl LiveMap {
                     .collect();
             }
         }
+    }
+
+    fn push_scan(&mut self, r: ScanRecord) {
+        let t = self.seconds(r.time_ns);
+        self.scans.push(ScanPoint {
+            t,
+            score: f64::from(r.score),
+            points_in: r.points_in,
+            points_voxel: r.points_voxel,
+            points: r.points,
+        });
+    }
+
+    fn push_filter(&mut self, r: FilterRecord) {
+        let t = self.seconds(r.time_ns);
+        self.filter.push(FilterPoint {
+            t,
+            nis: r.nis,
+            bound: r.nis_bound,
+            gated: r.gated,
+            odometry: r.odometry,
+            r0: r.r0,
+            q_v: r.q_v,
+        });
     }
 
     fn apply_tile(&mut self, mut tile: Tile) {
@@ -351,6 +398,63 @@ pub fn to_world(t: &Tile, p: [f64; 2]) -> [f64; 2] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_timeline_maps_seconds_to_nodes_and_back() {
+        let mut map = LiveMap::default();
+        assert_eq!(map.nodes_until_s(5.0), 0);
+        // Nodes at 10 s, 10.5 s, 12 s, 20 s of log time.
+        map.nodes = [10.0, 10.5, 12.0, 20.0]
+            .iter()
+            .map(|s| ((s * 1e9) as i64, Pose::default()))
+            .collect();
+        assert_eq!(map.node_time_s(2), Some(2.0));
+        assert_eq!(map.node_time_s(4), None);
+        let until: Vec<usize> = [-1.0, 0.0, 0.4, 0.5, 1.99, 2.0, 9.9, 10.0, 99.0]
+            .iter()
+            .map(|&s| map.nodes_until_s(s))
+            .collect();
+        assert_eq!(until, [0, 1, 1, 2, 2, 3, 3, 4, 4]);
+        // Round trip: the time of the last node shown shows that node.
+        for k in 0..4 {
+            assert_eq!(map.nodes_until_s(map.node_time_s(k).unwrap()), k + 1);
+        }
+    }
+
+    #[test]
+    fn the_sibling_is_the_same_log_in_the_other_mode() {
+        let row = |id: &str, name: &str, mode: &str, state: &str| SessionRow {
+            id: id.into(),
+            name: name.into(),
+            mode: mode.into(),
+            state: state.into(),
+            ..Default::default()
+        };
+        let sessions = vec![
+            row("a", "aces.clf", "baseline", "finished"),
+            row("b", "aces.clf", "improved", "finished"),
+            row("c", "aces.clf", "improved", "running"),
+            row("d", "aces.clf", "improved", "failed"),
+            row("e", "intel.clf", "improved", "finished"),
+            row("f", "aces.clf", "baseline", "finished"),
+            row("g", "aces.clf", "improved", "finished"),
+        ];
+        // Finished beats running, newer beats older; failed, other logs and
+        // the same mode never.
+        assert_eq!(sibling(&sessions, "a").map(|s| s.id.as_str()), Some("g"));
+        assert_eq!(sibling(&sessions, "g").map(|s| s.id.as_str()), Some("f"));
+        assert_eq!(sibling(&sessions, "e"), None);
+        assert_eq!(sibling(&sessions, "zz"), None);
+        let running_only = vec![
+            row("a", "x", "baseline", "finished"),
+            row("c", "x", "improved", "running"),
+            row("d", "x", "improved", "created"),
+        ];
+        assert_eq!(
+            sibling(&running_only, "a").map(|s| s.id.as_str()),
+            Some("c")
+        );
+    }
     use mapwright_protocol::{TileCells, deflate, delta, encode};
 
     fn tile(cells: TileCells, pose: Pose) -> Tile {
@@ -436,6 +540,54 @@ mod tests {
         assert_eq!(map.nodes.len(), 3);
         assert_eq!(map.nodes[2].1.x, 2.0);
         assert_eq!(map.scans.len(), 3);
+    }
+
+    #[test]
+    fn a_snapshots_history_replaces_the_diagnostics() {
+        let record = |i: i64| ScanRecord {
+            time_ns: 1_000_000_000 + i * 100_000_000,
+            score: 0.5,
+            points: 100 + i as u32,
+            points_in: 361,
+            points_voxel: 300,
+        };
+        let update = |i: i64| FilterRecord {
+            time_ns: 1_000_000_000 + i * 50_000_000,
+            odometry: i % 2 == 0,
+            nis: 1.0,
+            nis_bound: Some(5.99),
+            gated: false,
+            r0: 0.1,
+            q_v: 0.2,
+        };
+        let snapshot = |n: i64| {
+            vec![
+                Frame::Session(protocol::SessionInfo::default()),
+                Frame::History {
+                    scans: (0..n).map(record).collect(),
+                    filter: (0..2 * n).map(update).collect(),
+                },
+                Frame::SnapshotEnd,
+            ]
+        };
+        let mut map = LiveMap::default();
+        let revision = map.revision();
+        for f in snapshot(3) {
+            map.apply(f);
+        }
+        assert_eq!((map.scans.len(), map.filter.len()), (3, 6));
+        assert_eq!(map.scans[2].t, 0.2);
+        assert_eq!(map.scans[2].points, 102);
+        assert!(map.filter[1].t == 0.05 && !map.filter[1].odometry);
+        // A fresh snapshot (a viewer moved past its backlog, a run's end)
+        // replaces what came before instead of adding to it.
+        for f in snapshot(5) {
+            map.apply(f);
+        }
+        assert_eq!((map.scans.len(), map.filter.len()), (5, 10));
+        assert_eq!(map.scans[4].t, 0.4);
+        // Diagnostics are not map changes (Session and SnapshotEnd are).
+        assert_eq!(map.revision(), revision + 4);
     }
 
     #[test]

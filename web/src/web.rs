@@ -27,16 +27,54 @@ fn window() -> Result<web_sys::Window, JsValue> {
     web_sys::window().ok_or_else(|| JsValue::from_str("no window"))
 }
 
+type Feed = (ewebsock::WsSender, ewebsock::WsReceiver);
+
 struct WebBackend {
     ctx: egui::Context,
     inbox: Arc<Mutex<Vec<Incoming>>>,
-    live: Option<(ewebsock::WsSender, ewebsock::WsReceiver)>,
+    live: Option<Feed>,
+    overlay: Option<Feed>,
     fetching: Arc<Mutex<bool>>,
 }
 
 impl WebBackend {
     fn push(inbox: &Arc<Mutex<Vec<Incoming>>>, msg: Incoming) {
         inbox.lock().unwrap_or_else(|p| p.into_inner()).push(msg);
+    }
+
+    /// Connects to a session's live view.
+    fn connect(&self, id: &str) -> Option<Feed> {
+        let location = window().ok()?.location();
+        let scheme = match location.protocol().as_deref() {
+            Ok("https:") => "wss",
+            _ => "ws",
+        };
+        let host = location.host().unwrap_or_default();
+        let url = format!("{scheme}://{host}/api/sessions/{id}/live");
+        let ctx = self.ctx.clone();
+        match ewebsock::connect_with_wakeup(url, ewebsock::Options::default(), move || {
+            ctx.request_repaint()
+        }) {
+            Ok(pair) => Some(pair),
+            Err(e) => {
+                Self::push(&self.inbox, Incoming::Error(format!("live view: {e}")));
+                None
+            }
+        }
+    }
+
+    /// The binary frames that arrived on `feed`, each wrapped by `wrap`.
+    fn drain(feed: Option<&Feed>, wrap: fn(Vec<u8>) -> Incoming, out: &mut Vec<Incoming>) {
+        let Some((_, rx)) = feed else {
+            return;
+        };
+        while let Some(event) = rx.try_recv() {
+            match event {
+                ewebsock::WsEvent::Message(ewebsock::WsMessage::Binary(b)) => out.push(wrap(b)),
+                ewebsock::WsEvent::Error(e) => out.push(Incoming::Error(format!("live view: {e}"))),
+                _ => {}
+            }
+        }
     }
 
     /// A request whose answer only matters through the next session list.
@@ -84,22 +122,12 @@ impl Backend for WebBackend {
 
     fn open_live(&mut self, id: &str) {
         self.live = None;
-        let Ok(location) = window().map(|w| w.location()) else {
-            return;
-        };
-        let scheme = match location.protocol().as_deref() {
-            Ok("https:") => "wss",
-            _ => "ws",
-        };
-        let host = location.host().unwrap_or_default();
-        let url = format!("{scheme}://{host}/api/sessions/{id}/live");
-        let ctx = self.ctx.clone();
-        match ewebsock::connect_with_wakeup(url, ewebsock::Options::default(), move || {
-            ctx.request_repaint()
-        }) {
-            Ok(pair) => self.live = Some(pair),
-            Err(e) => Self::push(&self.inbox, Incoming::Error(format!("live view: {e}"))),
-        }
+        self.live = self.connect(id);
+    }
+
+    fn open_overlay(&mut self, id: Option<&str>) {
+        self.overlay = None;
+        self.overlay = id.and_then(|id| self.connect(id));
     }
 
     fn pick_and_upload(&mut self, mode: &str) {
@@ -126,19 +154,8 @@ impl Backend for WebBackend {
 
     fn poll(&mut self) -> Vec<Incoming> {
         let mut out = std::mem::take(&mut *self.inbox.lock().unwrap_or_else(|p| p.into_inner()));
-        if let Some((_, rx)) = &self.live {
-            while let Some(event) = rx.try_recv() {
-                match event {
-                    ewebsock::WsEvent::Message(ewebsock::WsMessage::Binary(b)) => {
-                        out.push(Incoming::Frame(b))
-                    }
-                    ewebsock::WsEvent::Error(e) => {
-                        out.push(Incoming::Error(format!("live view: {e}")))
-                    }
-                    _ => {}
-                }
-            }
-        }
+        Self::drain(self.live.as_ref(), Incoming::Frame, &mut out);
+        Self::drain(self.overlay.as_ref(), Incoming::OverlayFrame, &mut out);
         out
     }
 
@@ -238,6 +255,7 @@ pub fn start(canvas_id: &str) -> Result<(), JsValue> {
                         ctx: cc.egui_ctx.clone(),
                         inbox: Arc::default(),
                         live: None,
+                        overlay: None,
                         fetching: Arc::default(),
                     };
                     let mut app = App::new(Box::new(backend), session_from_url());

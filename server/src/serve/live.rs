@@ -17,7 +17,10 @@ use mapwright_engine::grid::export::{OccupancyMap, merge};
 use mapwright_engine::grid::submaps::Submap;
 use mapwright_engine::slam::Event;
 use mapwright_engine::slam::events::ScanPoints;
-use mapwright_protocol::{Frame, LOOP_CLOSURES_PER_FRAME, Pose, SCAN_INTERVAL_MS, encode};
+use mapwright_protocol::{
+    FilterRecord, Frame, HISTORY_PER_FRAME, LOOP_CLOSURES_PER_FRAME, Pose, SCAN_INTERVAL_MS,
+    ScanRecord, Thinned, encode,
+};
 
 /// Insertions between submap snapshots sent by the engine.
 pub const SNAPSHOT_EVERY: usize = 10;
@@ -40,6 +43,10 @@ pub struct LiveMap {
     last_scan: Option<(i64, Rigid2, ScanPoints)>,
     /// When a scan last went to live viewers.
     scan_sent: Option<Instant>,
+    /// Every matched scan's diagnostics (thinned), for snapshots.
+    scan_history: Thinned<ScanRecord>,
+    /// Every filter update's diagnostics (thinned), for snapshots.
+    filter_history: Thinned<FilterRecord>,
 }
 
 /// A submap grid as one byte per cell (see the protocol's cell encoding).
@@ -128,13 +135,30 @@ impl LiveMap {
                 local_pose,
                 node,
                 scan,
-                ..
+                score,
+                points,
             } => {
                 if *node == Some(self.local_nodes.len()) {
                     self.local_nodes.push((*time_ns, *local_pose));
                 }
                 self.last_scan = Some((*time_ns, *local_pose, scan.clone()));
+                self.scan_history.push(ScanRecord {
+                    time_ns: *time_ns,
+                    score: *score as f32,
+                    points: points.matched as u32,
+                    points_in: points.returns as u32,
+                    points_voxel: points.voxel as u32,
+                });
             }
+            Event::FilterUpdate { time_ns, update } => self.filter_history.push(FilterRecord {
+                time_ns: *time_ns,
+                odometry: update.sensor == "odometry",
+                nis: update.nis,
+                nis_bound: update.nis_bound,
+                gated: update.gated,
+                r0: update.r_diag.first().copied().unwrap_or(0.0),
+                q_v: update.q_diag.get(3).copied().unwrap_or(0.0),
+            }),
             Event::GraphOptimized {
                 nodes,
                 submaps,
@@ -287,6 +311,16 @@ impl LiveMap {
                 .map(|c| Item::frame(&Frame::LoopClosures(c.to_vec()))),
         );
         out.extend(self.scan_frame().map(|f| Item::frame(&f)));
+        let (scans, filter) = (&self.scan_history, &self.filter_history);
+        let frames = scans.len().max(filter.len()).div_ceil(HISTORY_PER_FRAME);
+        out.extend((0..frames).map(|i| {
+            let part =
+                |n: usize| (i * HISTORY_PER_FRAME).min(n)..((i + 1) * HISTORY_PER_FRAME).min(n);
+            Item::frame(&Frame::History {
+                scans: scans.get(part(scans.len())).unwrap_or_default().to_vec(),
+                filter: filter.get(part(filter.len())).unwrap_or_default().to_vec(),
+            })
+        }));
         out
     }
 

@@ -2,7 +2,8 @@
 //! binary frames of [`mapwright_protocol`].
 //!
 //! On connect a viewer gets a snapshot (the session, every submap, all node
-//! poses, the loop closures, `SnapshotEnd`), then each item as the engine
+//! poses, the loop closures, the latest scan, the diagnostics so far,
+//! `SnapshotEnd`), then each item as the engine
 //! produces it; submap tiles go as deltas against what this viewer was sent.
 //! A viewer that falls more than the feed's backlog behind is sent a fresh
 //! snapshot instead, so a slow viewer costs the server a bounded queue. When
