@@ -8,7 +8,9 @@
 //!    hit it: the point adds little), high where the cell is unknown, free
 //!    or uncertain; times a *support* term, low for an isolated return
 //!    (likely noise): one alone in its voxel whose neighbours in beam order
-//!    are further than two voxels or two beam spacings at its range.
+//!    are further than two voxels or two beam spacings at its range. The
+//!    redundancy term is off by default (`redundancy_floor` 1): on the
+//!    Freiburg logs it cost accuracy everywhere (see the default).
 //! 4. Screen (24–25): drop centroids whose weight is below a fraction of the
 //!    mean, then resample by weight down to a target count, never below a
 //!    floor that keeps the scan matchable.
@@ -51,7 +53,8 @@ pub struct WeightedVoxelConfig {
     /// Centroids lighter than this fraction of the mean weight are dropped.
     pub min_relative_weight: f64,
     /// Redundancy of a cell at the grid's maximum probability: a point there
-    /// keeps this fraction of its weight (1 = no redundancy weighting).
+    /// keeps this fraction of its weight (1 = no redundancy weighting, the
+    /// default: see [`WeightedVoxelConfig::default`]).
     pub redundancy_floor: f64,
     /// Points in a voxel plus neighbouring centroids in beam order within
     /// reach (two voxels or two beam spacings at its range) for full
@@ -71,7 +74,14 @@ impl Default for WeightedVoxelConfig {
             target_points: 120,
             min_points: 90,
             min_relative_weight: 0.5,
-            redundancy_floor: 0.3,
+            // The paper's redundancy term, off. Down-weighting what the
+            // submap already holds down-weights the walls that fix the
+            // heading: with the weighted filter alone, aces' relation
+            // errors were 0.0413 m / 0.489° at 0.3, 0.0389 m / 0.416° at
+            // 0.6 and 0.0389 m / 0.386° at 1 (the adaptive filter: 0.0380
+            // m / 0.371°); intel's ATE 0.0732 m at 0.3, 0.0690 m at 1;
+            // mit-csail's 0.245 m and 0.099 m.
+            redundancy_floor: 1.0,
             support_points: 2,
             resampling: Resampling::Systematic,
         }
@@ -411,6 +421,7 @@ mod tests {
         let c = WeightedVoxelConfig {
             min_relative_weight: 0.0,
             min_points: 1,
+            redundancy_floor: 0.3,
             ..cfg()
         };
         let (out, unknown) = weighted_voxel_filter(&pts, Some(&grid), &pose, &c);
