@@ -242,6 +242,31 @@ pub struct FilterRecord {
     pub q_v: f64,
 }
 
+impl FilterRecord {
+    /// The record of a filter update (the fields of a [`Frame::Filter`]):
+    /// what a viewer plots of it, the first R term and Q's first velocity
+    /// term.
+    pub fn new(
+        time_ns: i64,
+        sensor: &str,
+        nis: f64,
+        nis_bound: Option<f64>,
+        gated: bool,
+        q_diag: &[f64],
+        r_diag: &[f64],
+    ) -> Self {
+        Self {
+            time_ns,
+            odometry: sensor == "odometry",
+            nis,
+            nis_bound,
+            gated,
+            r0: r_diag.first().copied().unwrap_or(0.0),
+            q_v: q_diag.get(3).copied().unwrap_or(0.0),
+        }
+    }
+}
+
 /// Most entries of each series a [`Frame::History`] covers.
 pub const MAX_HISTORY: usize = 20_000;
 

@@ -87,6 +87,20 @@ fn rect4(r: Rect) -> [f32; 4] {
     [r.min.x, r.min.y, r.width(), r.height()]
 }
 
+/// One measurement's (odometry or pose) filter updates of a run, as plot
+/// points of `value`.
+fn filter_series(
+    l: &LiveMap,
+    odometry: bool,
+    value: fn(&crate::model::FilterPoint) -> f64,
+) -> Vec<[f64; 2]> {
+    l.filter
+        .iter()
+        .filter(|f| f.odometry == odometry)
+        .map(|f| [f.t, value(f)])
+        .collect()
+}
+
 /// A second run whose diagnostics are plotted beside the selected one's.
 struct Overlay {
     id: String,
@@ -583,12 +597,7 @@ impl App {
                 .show(ui, |p| {
                     for (odometry, sensor) in sensors.into_iter().filter(|(o, _)| present(*o)) {
                         for (label, l) in &filtered {
-                            let nis: Vec<[f64; 2]> = l
-                                .filter
-                                .iter()
-                                .filter(|f| f.odometry == odometry)
-                                .map(|f| [f.t, f.nis])
-                                .collect();
+                            let nis = filter_series(l, odometry, |f| f.nis);
                             p.line(Line::new(
                                 format!("NIS {sensor} ({label})"),
                                 PlotPoints::from(nis),
@@ -612,12 +621,7 @@ impl App {
                 .show(ui, |p| {
                     for (label, l) in &filtered {
                         for (odometry, sensor) in sensors {
-                            let r: Vec<[f64; 2]> = l
-                                .filter
-                                .iter()
-                                .filter(|f| f.odometry == odometry)
-                                .map(|f| [f.t, f.r0])
-                                .collect();
+                            let r = filter_series(l, odometry, |f| f.r0);
                             if !r.is_empty() {
                                 p.line(Line::new(
                                     format!("R {sensor} ({label})"),
@@ -638,10 +642,10 @@ impl App {
             .height(110.0)
             .legend(Legend::default())
             .show(ui, |p| {
-                for (label, l) in &runs {
+                for (i, (label, l)) in runs.iter().enumerate() {
                     // The range and voxel filters are the same in both
-                    // modes: one run's are enough.
-                    if std::ptr::eq(*l, &self.live) {
+                    // modes: the selected run's (the first) are enough.
+                    if i == 0 {
                         p.line(Line::new(
                             "range filter",
                             PlotPoints::from(series(l, |s| f64::from(s.points_in))),

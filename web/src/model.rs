@@ -267,15 +267,9 @@ impl LiveMap {
                 q_diag,
                 r_diag,
                 ..
-            } => self.push_filter(FilterRecord {
-                time_ns,
-                odometry: sensor == "odometry",
-                nis,
-                nis_bound,
-                gated,
-                r0: r_diag.first().copied().unwrap_or(0.0),
-                q_v: q_diag.get(3).copied().unwrap_or(0.0),
-            }),
+            } => self.push_filter(FilterRecord::new(
+                time_ns, &sensor, nis, nis_bound, gated, &q_diag, &r_diag,
+            )),
             Frame::History { scans, filter } => {
                 for r in scans {
                     self.push_scan(r);

@@ -150,15 +150,15 @@ impl LiveMap {
                     points_voxel: points.voxel as u32,
                 });
             }
-            Event::FilterUpdate { time_ns, update } => self.filter_history.push(FilterRecord {
-                time_ns: *time_ns,
-                odometry: update.sensor == "odometry",
-                nis: update.nis,
-                nis_bound: update.nis_bound,
-                gated: update.gated,
-                r0: update.r_diag.first().copied().unwrap_or(0.0),
-                q_v: update.q_diag.get(3).copied().unwrap_or(0.0),
-            }),
+            Event::FilterUpdate { time_ns, update } => self.filter_history.push(FilterRecord::new(
+                *time_ns,
+                update.sensor,
+                update.nis,
+                update.nis_bound,
+                update.gated,
+                &update.q_diag,
+                &update.r_diag,
+            )),
             Event::GraphOptimized {
                 nodes,
                 submaps,
