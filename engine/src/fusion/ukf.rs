@@ -9,12 +9,15 @@
 //! a committed filterpy run checks this code to 1e-9.
 //!
 //! The adaptive filter adds two things, both off in the plain `ukf`:
-//! - a χ² gate on the normalised innovation squared: for an update above the
-//!   bound the measurement noise is inflated, for that update only, until
-//!   the NIS equals the bound (a Huber-like weight; a measurement the
-//!   prediction alone contradicts is in effect rejected), so a wheel-slip
-//!   burst cannot drag the state while the growing prediction uncertainty
-//!   lets a genuine change back in;
+//! - a χ² gate on each component of the innovation (speed, yaw rate): for a
+//!   component above the 1-degree-of-freedom bound its measurement noise is
+//!   inflated, for that update only, until its NIS equals the bound (a
+//!   Huber-like weight; a measurement the prediction alone contradicts is in
+//!   effect rejected), so a wheel-slip burst or an encoder glitch cannot drag
+//!   the state while the growing prediction uncertainty lets a genuine change
+//!   back in. Per component, because the wheels' speed and yaw rate fail
+//!   apart: a glitch in one should not discard the other (a joint gate cost
+//!   the simulator's heavy-tailed scenario a third of the gain);
 //! - Sage–Husa estimation of the measurement noise Ψ (= R) and process noise
 //!   Φ (= Q) with forgetting factor φ, from updates that passed the gate,
 //!   clamped to [min_scale, max_scale] × their configured values:
@@ -89,10 +92,13 @@ pub struct AdaptiveConfig {
     /// estimate is noisy: in the simulator it helps against a drifting gyro
     /// bias but costs accuracy when the model is right.
     pub process_forgetting: f64,
-    /// Probability of the χ² gate on the NIS; `None` turns gating off. At
-    /// 0.9999 a consistent filter gates one update in 10⁴; at 0.95 it gated
-    /// a third of the CARMEN odometry in SLAM (its filter is not consistent
-    /// there) and lost the map.
+    /// Probability of the χ² gate on each odometry component's NIS; `None`
+    /// turns gating off. At 0.99 a consistent filter gates one component in
+    /// a hundred, and a gated one still counts (Huber-like), so the model's
+    /// own noise costs little; 0.95 cost the simulator's Gaussian scenario
+    /// accuracy. Only odometry measurement updates are gated: the wheel
+    /// odometry of a log without an IMU (CARMEN) is the control input and
+    /// is never gated.
     pub gate_probability: Option<f64>,
     /// Lower clamp of an adapted noise variance, × its configured value.
     pub min_scale: f64,
@@ -105,7 +111,7 @@ impl Default for AdaptiveConfig {
         Self {
             forgetting: 0.03,
             process_forgetting: 0.0,
-            gate_probability: Some(0.9999),
+            gate_probability: Some(0.99),
             min_scale: 0.1,
             max_scale: 100.0,
         }
@@ -166,9 +172,10 @@ pub struct UpdateDiagnostics {
     pub innovation: Vec<f64>,
     /// Normalised innovation squared νᵀ S⁻¹ ν (before any inflation).
     pub nis: f64,
-    /// The χ² bound the NIS was gated against, if gating is on.
+    /// The χ² bound of the NIS at the gate's probability (all components;
+    /// the gate itself tests each one), if gating is on.
     pub nis_bound: Option<f64>,
-    /// True if the gate fired and the noise was inflated.
+    /// True if the gate fired on some component and its noise was inflated.
     pub gated: bool,
     /// Process noise variance rates diag(Φ), per second.
     pub q_diag: [f64; N],
@@ -176,6 +183,15 @@ pub struct UpdateDiagnostics {
     pub r_diag: Vec<f64>,
     /// State covariance diagonal after the update.
     pub p_diag: [f64; N],
+}
+
+/// The χ² bounds of the odometry gate at its probability.
+#[derive(Debug, Clone, Copy)]
+struct Gate {
+    /// Of the whole innovation's NIS (2 degrees of freedom), for diagnostics.
+    nis: f64,
+    /// Of one component's, what the gate tests.
+    component: f64,
 }
 
 /// The (adaptive) unscented Kalman filter.
@@ -196,8 +212,8 @@ pub struct Ukf {
     sigmas: Option<Vec<State>>,
     /// Seconds predicted since the last update (scales the Q estimate).
     since_update_s: f64,
-    /// The χ² bound of the odometry's NIS (2 degrees of freedom), if gated.
-    odometry_gate: Option<f64>,
+    /// The odometry's χ² bounds, if gated.
+    odometry_gate: Option<Gate>,
 }
 
 fn squares<const M: usize>(std: &[f64; M]) -> SVector<f64, M> {
@@ -261,7 +277,10 @@ impl Ukf {
             odometry_gate: adaptive
                 .as_ref()
                 .and_then(|a| a.gate_probability)
-                .map(|p| chi2_quantile(2, p)),
+                .map(|p| Gate {
+                    nis: chi2_quantile(2, p),
+                    component: chi2_quantile(1, p),
+                }),
             adaptive,
             config,
         }
@@ -429,17 +448,23 @@ impl Ukf {
             pxz += dx * dz.transpose() * wc;
         }
         let nu = unscented::residual(z, &z_pred, &angles);
-        let r = SMatrix::from_diagonal(&r_diag);
-        let mut s = pzz + r;
+        let mut s = pzz + SMatrix::from_diagonal(&r_diag);
         let nis = nu.dot(&s.cholesky()?.solve(&nu));
         // Only the wheel odometry is gated and adapted: a scan-matched pose
         // is the reference the filter follows, not a noisy sensor.
         let adaptive = self.adaptive.clone().filter(|_| sensor == "odometry");
-        let bound = adaptive.as_ref().and(self.odometry_gate);
-        let gated = bound.is_some_and(|b| nis > b);
-        if let (true, Some(b)) = (gated, bound) {
-            s = pzz + r * inflation(&nu, &pzz, &r, b);
+        let gate = adaptive.as_ref().and(self.odometry_gate);
+        let mut gated_parts = [false; M];
+        if let Some(g) = gate {
+            let mut r_used = r_diag;
+            for i in 0..M {
+                let c = inflation(nu[i], pzz[(i, i)], r_diag[i], g.component);
+                gated_parts[i] = c > 1.0;
+                r_used[i] *= c;
+            }
+            s = pzz + SMatrix::from_diagonal(&r_used);
         }
+        let gated = gated_parts.contains(&true);
         let s_chol = s.cholesky()?;
         // K = Pxz S⁻¹, computed as (S⁻¹ Pxzᵀ)ᵀ since S is symmetric.
         let k = s_chol.solve(&pxz.transpose()).transpose();
@@ -450,15 +475,15 @@ impl Ukf {
         self.p = (self.p + self.p.transpose()) * 0.5;
 
         let mut r_diag = r_diag;
-        if let Some(a) = adaptive.filter(|_| !gated) {
+        if let Some(a) = adaptive {
             let phi = a.forgetting;
-            for i in (0..M).filter(|_| phi > 0.0) {
+            for i in (0..M).filter(|&i| phi > 0.0 && !gated_parts[i]) {
                 let est = nu[i] * nu[i] - pzz[(i, i)];
                 let v = (1.0 - phi) * r_diag[i] + phi * est;
                 r_diag[i] = v.clamp(nominal_r[i] * a.min_scale, nominal_r[i] * a.max_scale);
             }
             let phi_q = a.process_forgetting;
-            if self.since_update_s > 0.0 && phi_q > 0.0 {
+            if self.since_update_s > 0.0 && phi_q > 0.0 && !gated {
                 let nominal_q = squares(&self.config.process_std);
                 // K S Kᵀ is what K ν νᵀ Kᵀ averages to when Φ is right.
                 let expected = k * s * k.transpose();
@@ -477,7 +502,7 @@ impl Ukf {
                 sensor,
                 innovation: nu.as_slice().to_vec(),
                 nis,
-                nis_bound: bound,
+                nis_bound: gate.map(|g| g.nis),
                 gated,
                 q_diag: self.q_rate.into(),
                 r_diag: r_diag.as_slice().to_vec(),
@@ -488,35 +513,15 @@ impl Ukf {
     }
 }
 
-/// The factor c ≥ 1 for which the innovation's NIS with noise c·R equals
-/// `bound`, found by bisection on log c; the largest factor tried (10⁶, a
-/// rejection in effect) when even that does not bring it down, as when the
-/// prediction alone is inconsistent with the measurement.
-fn inflation<const M: usize>(
-    nu: &SVector<f64, M>,
-    pzz: &SMatrix<f64, M, M>,
-    r: &SMatrix<f64, M, M>,
-    bound: f64,
-) -> f64 {
-    const MAX_LOG10: f64 = 6.0;
-    let nis = |log_c: f64| {
-        (pzz + r * 10f64.powf(log_c))
-            .cholesky()
-            .map_or(0.0, |c| nu.dot(&c.solve(nu)))
-    };
-    if nis(MAX_LOG10) > bound {
-        return 10f64.powf(MAX_LOG10);
+/// The factor c ≥ 1 by which a component's noise variance `r` is inflated
+/// so that its NIS ν² / (pzz + c·r) does not exceed `bound`: 1 when it is
+/// within; at most 10⁶ (a rejection in effect, as when the prediction alone
+/// contradicts the measurement).
+fn inflation(nu: f64, pzz: f64, r: f64, bound: f64) -> f64 {
+    if nu * nu <= bound * (pzz + r) {
+        return 1.0;
     }
-    let (mut lo, mut hi) = (0.0, MAX_LOG10);
-    for _ in 0..30 {
-        let mid = 0.5 * (lo + hi);
-        if nis(mid) > bound {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    10f64.powf(hi)
+    ((nu * nu / bound - pzz) / r).clamp(1.0, 1e6)
 }
 
 /// The `p`-quantile of the χ² distribution with `k` ≤ 3 degrees of freedom
@@ -589,6 +594,32 @@ mod tests {
             "{x}"
         );
         assert!((x[0] - 10.0 * 1f64.sin()).abs() < 0.05, "{x}");
+    }
+
+    #[test]
+    fn a_speed_glitch_does_not_discard_the_yaw_rate() {
+        // The gyro reads 0.02 rad/s more than the wheels: the bias estimate
+        // learns from each yaw-rate innovation, whatever the speed does.
+        let mut f = Ukf::adaptive(UkfConfig::default());
+        for _ in 0..100 {
+            f.predict(0.04, Some(0.1));
+            f.update_odometry(1.0, 0.08).unwrap();
+        }
+        let (mut clean, mut glitch) = (f.clone(), f.clone());
+        let before = f.state()[5];
+        clean.predict(0.04, Some(0.1));
+        glitch.predict(0.04, Some(0.1));
+        assert!(!clean.update_odometry(1.0, 0.08).unwrap().gated);
+        let d = glitch.update_odometry(6.0, 0.08).unwrap();
+        assert!(d.gated && d.nis > 100.0, "{d:?}");
+        let (step_clean, step_glitch) = (clean.state()[5] - before, glitch.state()[5] - before);
+        assert!(step_clean.abs() > 1e-7, "{step_clean}");
+        assert!(
+            (step_glitch - step_clean).abs() < 0.05 * step_clean.abs(),
+            "bias step {step_glitch} with the glitch, {step_clean} without"
+        );
+        // The speed moved far less than a plain update would have moved it.
+        assert!((glitch.state()[3] - 1.0).abs() < 0.1, "{}", glitch.state());
     }
 
     #[test]
