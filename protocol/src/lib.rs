@@ -366,6 +366,56 @@ pub enum DecodeError {
     Tile(u32, String),
 }
 
+/// What a live view sends: `GET /api/sessions/{id}/live?feed=…`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Feed {
+    /// Everything: the map and the diagnostics.
+    #[default]
+    Full,
+    /// The diagnostics only — [`Frame::Session`], [`Frame::Pose`],
+    /// [`Frame::Filter`], [`Frame::Progress`], [`Frame::History`],
+    /// [`Frame::SnapshotEnd`] — for a viewer that plots a run beside another
+    /// and draws none of its map (a tenth of the bytes or less).
+    Diagnostics,
+}
+
+impl Frame {
+    /// Whether the frame is part of the diagnostics (see [`Feed`]).
+    pub fn is_diagnostics(&self) -> bool {
+        match self {
+            Frame::Session(_)
+            | Frame::Pose { .. }
+            | Frame::Filter { .. }
+            | Frame::Progress { .. }
+            | Frame::SnapshotEnd
+            | Frame::History { .. } => true,
+            Frame::Submap(_)
+            | Frame::Graph { .. }
+            | Frame::LoopClosure { .. }
+            | Frame::LoopClosures(_)
+            | Frame::Scan { .. } => false,
+        }
+    }
+}
+
+/// The postcard variant indices of the frames [`Frame::is_diagnostics`]
+/// accepts (a test checks the two agree on every kind).
+const DIAGNOSTIC_KINDS: [u8; 6] = [0, 1, 5, 6, 7, 10];
+
+impl Feed {
+    /// Whether an encoded frame goes on this feed, read from its kind byte
+    /// without decoding it (a tile is large).
+    pub fn carries(self, bytes: &[u8]) -> bool {
+        match self {
+            Feed::Full => true,
+            Feed::Diagnostics => bytes
+                .get(1)
+                .is_some_and(|kind| DIAGNOSTIC_KINDS.contains(kind)),
+        }
+    }
+}
+
 /// Encodes a frame.
 pub fn encode(frame: &Frame) -> Vec<u8> {
     let mut out = vec![VERSION];
@@ -456,10 +506,10 @@ mod tests {
         }
     }
 
-    #[test]
-    fn every_frame_kind_round_trips() {
+    /// One frame of every kind.
+    fn every_kind() -> Vec<Frame> {
         let cells: Vec<u8> = (0..1200u32).map(|i| (i % 7) as u8).collect();
-        let frames = vec![
+        vec![
             Frame::Session(SessionInfo {
                 id: "0123456789abcdef".into(),
                 name: "n".into(),
@@ -543,12 +593,37 @@ mod tests {
                     q_v: 0.2,
                 }],
             },
-        ];
-        for f in frames {
+        ]
+    }
+
+    #[test]
+    fn every_frame_kind_round_trips() {
+        for f in every_kind() {
             let bytes = encode(&f);
             assert_eq!(bytes[0], VERSION);
             assert_eq!(decode(&bytes).unwrap(), f);
         }
+    }
+
+    #[test]
+    fn the_diagnostics_feed_reads_the_kind_byte_as_the_decoder_does() {
+        let frames = every_kind();
+        assert_eq!(frames.len(), 11, "a new frame kind: list it here");
+        let carried = frames
+            .iter()
+            .filter(|f| Feed::Diagnostics.carries(&encode(f)))
+            .count();
+        assert_eq!(carried, DIAGNOSTIC_KINDS.len());
+        for f in &frames {
+            let bytes = encode(f);
+            assert_eq!(
+                Feed::Diagnostics.carries(&bytes),
+                f.is_diagnostics(),
+                "{f:?}"
+            );
+            assert!(Feed::Full.carries(&bytes));
+        }
+        assert!(!Feed::Diagnostics.carries(&[VERSION]));
     }
 
     #[test]

@@ -103,9 +103,14 @@ async fn a_viewer_watches_a_run_and_gets_the_final_state() {
     let server = start(dir.path());
     let id = create(&server.addr, br#"{"name": "live"}"#);
 
-    // Connect before the log arrives.
+    // Connect before the log arrives; a second viewer takes the
+    // diagnostics feed.
     let url = format!("ws://{}/api/sessions/{id}/live", server.addr);
-    let (mut ws, _) = tokio_tungstenite::connect_async(url).await.unwrap();
+    let (mut ws, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
+    let (diag_ws, _) = tokio_tungstenite::connect_async(format!("{url}?feed=diagnostics"))
+        .await
+        .unwrap();
+    let diag_viewer = tokio::spawn(read_feed(diag_ws));
 
     let sample = sample();
     let addr = server.addr.clone();
@@ -244,6 +249,45 @@ async fn a_viewer_watches_a_run_and_gets_the_final_state() {
     // A viewer who comes after the run gets them from the stored snapshot.
     let (later, _) = watch(format!("ws://{}/api/sessions/{id}/live", server.addr)).await;
     complete(&records(&later));
+
+    // The diagnostics feed: the same records, and no map, live or after.
+    let (diag_live, _, diag_live_bytes) = diag_viewer.await.unwrap();
+    let (diag_later, _, diag_later_bytes) = {
+        let (ws, _) = tokio_tungstenite::connect_async(format!("{url}?feed=diagnostics"))
+            .await
+            .unwrap();
+        read_feed(ws).await
+    };
+    let (_, _, full_later_bytes) = {
+        let (ws, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
+        read_feed(ws).await
+    };
+    for frames in [&diag_live, &diag_later] {
+        assert!(frames.iter().all(Frame::is_diagnostics));
+        let last_session = frames
+            .iter()
+            .rposition(|f| matches!(f, Frame::Session(_)))
+            .unwrap();
+        complete(&records(&frames[last_session..]));
+    }
+    assert!(
+        diag_live
+            .iter()
+            .filter(|f| matches!(f, Frame::Pose { .. }))
+            .count()
+            > 1000
+    );
+    assert!(
+        diag_later_bytes * 5 < full_later_bytes,
+        "diagnostics {diag_later_bytes} B, full {full_later_bytes} B (live diagnostics {diag_live_bytes} B)"
+    );
+    println!(
+        "finished session: diagnostics feed {diag_later_bytes} B, full {full_later_bytes} B; live diagnostics {diag_live_bytes} B"
+    );
+    match tokio_tungstenite::connect_async(format!("{url}?feed=map")).await {
+        Err(tokio_tungstenite::tungstenite::Error::Http(r)) => assert_eq!(r.status(), 400),
+        other => panic!("an unknown feed was accepted: {:?}", other.map(|(_, r)| r)),
+    }
 
     // Replaying the live tiles (deltas on their bases) gives, for every
     // finished submap, exactly the cells the final snapshot sends whole.

@@ -137,6 +137,8 @@ try {
   s = await waitForState(page, (s) => s.overlay.scans === s.scans, 'the overlay to fill', 30000);
   assert.ok(s.scans > 1000, `${s.scans} scans plotted`);
   assert.equal(s.selected, id, 'the selection stays on the baseline run');
+  // It comes over the diagnostics feed: none of its map.
+  assert.equal(s.overlay.submaps, 0, 'the overlay run sends no submaps');
   console.log(`overlay: ${s.overlay.scans} scans, ${s.overlay.filter_points} filter updates of the improved run`);
   await page.screenshot({ path: join(artifacts, 'diagnostics-overlay.png') });
 

@@ -50,8 +50,8 @@ pub trait Backend {
     fn fetch_sessions(&mut self);
     /// Opens the live view of a session (closing any other).
     fn open_live(&mut self, id: &str);
-    /// Opens the live view of the session overlaid on the diagnostics
-    /// (closing any other); `None` closes it.
+    /// Opens the diagnostics feed of the session overlaid on the plots
+    /// (closing any other; no map is sent); `None` closes it.
     fn open_overlay(&mut self, id: Option<&str>);
     /// Opens the file picker; the chosen log is uploaded into a new session.
     fn pick_and_upload(&mut self, mode: &str);
@@ -253,6 +253,7 @@ impl App {
                 "id": o.id,
                 "scans": o.live.scans.len(),
                 "filter_points": o.live.filter.len(),
+                "submaps": o.live.submaps.len(),
             })),
             "frame_ms": self.frame_ms,
             "ui_ms": self.ui_ms,

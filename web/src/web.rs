@@ -42,15 +42,21 @@ impl WebBackend {
         inbox.lock().unwrap_or_else(|p| p.into_inner()).push(msg);
     }
 
-    /// Connects to a session's live view.
-    fn connect(&self, id: &str) -> Option<Feed> {
+    /// Connects to a session's live view: all of it, or (an overlay) its
+    /// diagnostics only.
+    fn connect(&self, id: &str, diagnostics_only: bool) -> Option<Feed> {
         let location = window().ok()?.location();
         let scheme = match location.protocol().as_deref() {
             Ok("https:") => "wss",
             _ => "ws",
         };
         let host = location.host().unwrap_or_default();
-        let url = format!("{scheme}://{host}/api/sessions/{id}/live");
+        let query = if diagnostics_only {
+            "?feed=diagnostics"
+        } else {
+            ""
+        };
+        let url = format!("{scheme}://{host}/api/sessions/{id}/live{query}");
         let ctx = self.ctx.clone();
         match ewebsock::connect_with_wakeup(url, ewebsock::Options::default(), move || {
             ctx.request_repaint()
@@ -122,12 +128,12 @@ impl Backend for WebBackend {
 
     fn open_live(&mut self, id: &str) {
         self.live = None;
-        self.live = self.connect(id);
+        self.live = self.connect(id, false);
     }
 
     fn open_overlay(&mut self, id: Option<&str>) {
         self.overlay = None;
-        self.overlay = id.and_then(|id| self.connect(id));
+        self.overlay = id.and_then(|id| self.connect(id, true));
     }
 
     fn pick_and_upload(&mut self, mode: &str) {

@@ -1,5 +1,6 @@
-//! `GET /api/sessions/{id}/live`: the live view over a WebSocket, in the
-//! binary frames of [`mapwright_protocol`].
+//! `GET /api/sessions/{id}/live[?feed=diagnostics]`: the live view over a
+//! WebSocket, in the binary frames of [`mapwright_protocol`]; the
+//! diagnostics feed leaves out the map (see [`Feed`]).
 //!
 //! On connect a viewer gets a snapshot (the session, every submap, all node
 //! poses, the loop closures, the latest scan, the diagnostics so far,
@@ -15,10 +16,10 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
-use axum::extract::{Path, State as AxumState};
+use axum::extract::{Path, Query, State as AxumState};
 use axum::http::{HeaderMap, StatusCode};
 use axum::response::Response;
-use mapwright_protocol::{Frame, SessionInfo, encode};
+use mapwright_protocol::{Feed, Frame, SessionInfo, encode};
 use tokio::sync::broadcast::error::RecvError;
 
 use super::App;
@@ -29,11 +30,20 @@ use super::live::{Item, TileData, encode_tile};
 /// Largest message a viewer may send (it only sends pings and close).
 const MAX_VIEWER_MESSAGE: usize = 64 * 1024;
 
+/// The query of the upgrade request.
+#[derive(Debug, serde::Deserialize)]
+pub struct LiveQuery {
+    /// `full` (the default) or `diagnostics`.
+    #[serde(default)]
+    feed: Feed,
+}
+
 /// The upgrade handler.
 pub async fn live(
     ws: WebSocketUpgrade,
     AxumState(app): AxumState<Arc<App>>,
     Path(id): Path<String>,
+    Query(LiveQuery { feed }): Query<LiveQuery>,
     headers: HeaderMap,
 ) -> Result<Response, ApiError> {
     authorize_read(&app, &headers)?;
@@ -44,7 +54,7 @@ pub async fn live(
     Ok(ws
         .max_message_size(MAX_VIEWER_MESSAGE)
         .on_upgrade(move |socket| async move {
-            if let Err(e) = serve_viewer(app, id, socket).await {
+            if let Err(e) = serve_viewer(app, id, feed, socket).await {
                 tracing::debug!("live viewer gone: {e}");
             }
         }))
@@ -74,15 +84,17 @@ type SentTiles = HashMap<u32, Arc<TileData>>;
 async fn send_item(
     socket: &mut WebSocket,
     item: &Item,
+    feed: Feed,
     sent: &mut SentTiles,
 ) -> anyhow::Result<()> {
     let bytes = match item {
-        Item::Frame(f) => f.clone(),
-        Item::Tile(t) => {
+        Item::Frame(f) if feed.carries(f) => f.clone(),
+        Item::Tile(t) if feed == Feed::Full => {
             let bytes = encode_tile(t, sent.get(&t.id));
             sent.insert(t.id, t.clone());
             bytes
         }
+        _ => return Ok(()),
     };
     socket
         .send(Message::Binary(bytes.as_ref().clone().into()))
@@ -90,7 +102,12 @@ async fn send_item(
     Ok(())
 }
 
-async fn serve_viewer(app: Arc<App>, id: String, mut socket: WebSocket) -> anyhow::Result<()> {
+async fn serve_viewer(
+    app: Arc<App>,
+    id: String,
+    feed: Feed,
+    mut socket: WebSocket,
+) -> anyhow::Result<()> {
     loop {
         let mut sent = SentTiles::new();
         socket
@@ -101,7 +118,10 @@ async fn serve_viewer(app: Arc<App>, id: String, mut socket: WebSocket) -> anyho
             // wait for the viewer to leave or a rerun to start.
             let path = app.store.dir(&id).join("snapshot.bin");
             if let Ok(bytes) = tokio::fs::read(&path).await {
-                for frame in frame_file::frames(&bytes) {
+                for frame in frame_file::frames(&bytes)
+                    .into_iter()
+                    .filter(|f| feed.carries(f))
+                {
                     socket.send(Message::Binary(frame.into())).await?;
                 }
             }
@@ -124,7 +144,7 @@ async fn serve_viewer(app: Arc<App>, id: String, mut socket: WebSocket) -> anyho
             continue;
         };
         for item in &snapshot {
-            send_item(&mut socket, item, &mut sent).await?;
+            send_item(&mut socket, item, feed, &mut sent).await?;
         }
         socket
             .send(Message::Binary(encode(&Frame::SnapshotEnd).into()))
@@ -132,7 +152,7 @@ async fn serve_viewer(app: Arc<App>, id: String, mut socket: WebSocket) -> anyho
         loop {
             tokio::select! {
                 item = rx.recv() => match item {
-                    Ok(item) => send_item(&mut socket, &item, &mut sent).await?,
+                    Ok(item) => send_item(&mut socket, &item, feed, &mut sent).await?,
                     // Fell behind: start over with a fresh snapshot.
                     Err(RecvError::Lagged(_)) => break,
                     // The run ended: the final state comes from its snapshot.
