@@ -8,7 +8,7 @@
 //!
 //! | bytes | content |
 //! |---|---|
-//! | 0 | [`VERSION`] (2) |
+//! | 0 | [`VERSION`] (3) |
 //! | 1.. | a [`Frame`] in [postcard](https://docs.rs/postcard) encoding (serde; enum variants as a varint index in declaration order, integers as varints, floats little-endian, sequences length-prefixed) |
 //!
 //! A viewer gets a snapshot on connect — [`Frame::Session`], every submap as
@@ -37,7 +37,7 @@ use std::io::{Read, Write};
 use serde::{Deserialize, Serialize};
 
 /// The encoding version, the first byte of every frame.
-pub const VERSION: u8 = 2;
+pub const VERSION: u8 = 3;
 
 /// Largest decompressed tile, bytes (a 4096 × 4096 submap).
 pub const MAX_TILE_CELLS: usize = 4096 * 4096;
@@ -230,6 +230,9 @@ pub struct FilterRecord {
     pub time_ns: i64,
     /// An odometry update (else a matched pose).
     pub odometry: bool,
+    /// The innovation's first two terms: speed (m/s) and yaw rate (rad/s)
+    /// of an odometry update, x and y (m) of a matched pose's.
+    pub innovation: [f64; 2],
     /// Normalised innovation squared.
     pub nis: f64,
     /// The χ² bound, if the filter gates.
@@ -243,27 +246,35 @@ pub struct FilterRecord {
 }
 
 impl FilterRecord {
-    /// The record of a filter update (the fields of a [`Frame::Filter`]):
-    /// what a viewer plots of it, the first R term and Q's first velocity
-    /// term.
-    pub fn new(
-        time_ns: i64,
-        sensor: &str,
-        nis: f64,
-        nis_bound: Option<f64>,
-        gated: bool,
-        q_diag: &[f64],
-        r_diag: &[f64],
-    ) -> Self {
-        Self {
+    /// The record of a [`Frame::Filter`]: what a viewer plots of it (the
+    /// first two innovation terms, the first R term and Q's first velocity
+    /// term); `None` for any other frame.
+    pub fn of(frame: &Frame) -> Option<Self> {
+        let Frame::Filter {
             time_ns,
-            odometry: sensor == "odometry",
+            sensor,
+            innovation,
             nis,
             nis_bound,
             gated,
-            r0: r_diag.first().copied().unwrap_or(0.0),
-            q_v: q_diag.get(3).copied().unwrap_or(0.0),
-        }
+            q_diag,
+            r_diag,
+            ..
+        } = frame
+        else {
+            return None;
+        };
+        let term = |v: &[f64], i: usize| v.get(i).copied().unwrap_or(0.0);
+        Some(Self {
+            time_ns: *time_ns,
+            odometry: sensor == "odometry",
+            innovation: [term(innovation, 0), term(innovation, 1)],
+            nis: *nis,
+            nis_bound: *nis_bound,
+            gated: *gated,
+            r0: term(r_diag, 0),
+            q_v: term(q_diag, 3),
+        })
     }
 }
 
@@ -586,6 +597,7 @@ mod tests {
                 filter: vec![FilterRecord {
                     time_ns: 13,
                     odometry: true,
+                    innovation: [0.1, -0.2],
                     nis: 2.5,
                     nis_bound: None,
                     gated: true,
@@ -603,6 +615,37 @@ mod tests {
             assert_eq!(bytes[0], VERSION);
             assert_eq!(decode(&bytes).unwrap(), f);
         }
+    }
+
+    #[test]
+    fn a_filter_record_keeps_what_the_plots_show() {
+        let frames = every_kind();
+        let records: Vec<FilterRecord> = frames.iter().filter_map(FilterRecord::of).collect();
+        assert_eq!(records.len(), 1, "only a Filter frame has a record");
+        let r = records[0];
+        assert_eq!((r.time_ns, r.odometry, r.gated), (9, true, false));
+        assert_eq!(
+            (r.innovation, r.nis, r.nis_bound),
+            ([0.1, -0.2], 1.5, Some(5.99))
+        );
+        assert_eq!((r.r0, r.q_v), (0.1, 1.0));
+        // A short innovation (a one-term measurement) pads with zeros.
+        let short = Frame::Filter {
+            time_ns: 1,
+            sensor: "pose".into(),
+            innovation: vec![0.3],
+            nis: 0.0,
+            nis_bound: None,
+            gated: false,
+            q_diag: vec![],
+            r_diag: vec![],
+            p_diag: vec![],
+        };
+        let r = FilterRecord::of(&short).unwrap();
+        assert_eq!(
+            (r.odometry, r.innovation, r.r0, r.q_v),
+            (false, [0.3, 0.0], 0.0, 0.0)
+        );
     }
 
     #[test]

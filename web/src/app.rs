@@ -92,7 +92,7 @@ fn rect4(r: Rect) -> [f32; 4] {
 fn filter_series(
     l: &LiveMap,
     odometry: bool,
-    value: fn(&crate::model::FilterPoint) -> f64,
+    value: impl Fn(&crate::model::FilterPoint) -> f64,
 ) -> Vec<[f64; 2]> {
     l.filter
         .iter()
@@ -612,6 +612,31 @@ impl App {
                         });
                         if let Some(b) = bound {
                             p.hline(HLine::new(format!("χ² bound ({sensor})"), b));
+                        }
+                    }
+                });
+            ui.label(
+                "AUKF innovation: odometry speed (m/s) and yaw rate (rad/s), matched pose x and y (m)",
+            );
+            Plot::new("innovation")
+                .height(90.0)
+                .legend(Legend::default())
+                .show(ui, |p| {
+                    let terms = [
+                        (true, 0, "speed"),
+                        (true, 1, "yaw rate"),
+                        (false, 0, "pose x"),
+                        (false, 1, "pose y"),
+                    ];
+                    for (label, l) in &filtered {
+                        for (odometry, i, term) in terms {
+                            let nu = filter_series(l, odometry, |f| f.innovation[i]);
+                            if !nu.is_empty() {
+                                p.line(Line::new(
+                                    format!("{term} ({label})"),
+                                    PlotPoints::from(nu),
+                                ));
+                            }
                         }
                     }
                 });

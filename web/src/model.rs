@@ -99,6 +99,8 @@ pub struct FilterPoint {
     pub gated: bool,
     /// Odometry (true) or matched pose.
     pub odometry: bool,
+    /// The innovation's first two terms (see [`FilterRecord`]).
+    pub innovation: [f64; 2],
     /// diag R of the update.
     pub r0: f64,
     /// diag Q, first velocity term.
@@ -258,18 +260,11 @@ impl LiveMap {
             Frame::LoopClosures(closures) => self
                 .loop_closures
                 .extend(closures.into_iter().map(|(node, submap, _)| (node, submap))),
-            Frame::Filter {
-                time_ns,
-                sensor,
-                nis,
-                nis_bound,
-                gated,
-                q_diag,
-                r_diag,
-                ..
-            } => self.push_filter(FilterRecord::new(
-                time_ns, &sensor, nis, nis_bound, gated, &q_diag, &r_diag,
-            )),
+            frame @ Frame::Filter { .. } => {
+                if let Some(r) = FilterRecord::of(&frame) {
+                    self.push_filter(r);
+                }
+            }
             Frame::History { scans, filter } => {
                 for r in scans {
                     self.push_scan(r);
@@ -317,6 +312,7 @@ impl LiveMap {
             bound: r.nis_bound,
             gated: r.gated,
             odometry: r.odometry,
+            innovation: r.innovation,
             r0: r.r0,
             q_v: r.q_v,
         });
@@ -548,6 +544,7 @@ mod tests {
         let update = |i: i64| FilterRecord {
             time_ns: 1_000_000_000 + i * 50_000_000,
             odometry: i % 2 == 0,
+            innovation: [0.01, -0.02],
             nis: 1.0,
             nis_bound: Some(5.99),
             gated: false,

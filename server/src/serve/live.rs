@@ -10,6 +10,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use mapwright_engine::eval::write_tum;
+use mapwright_engine::fusion::ukf::UpdateDiagnostics;
 use mapwright_engine::geometry::Rigid2;
 use mapwright_engine::geometry::xyt;
 use mapwright_engine::grid::ProbabilityGrid;
@@ -101,6 +102,21 @@ pub fn pose(r: &Rigid2) -> Pose {
     Pose { x, y, theta }
 }
 
+/// The live frame of a filter update.
+fn filter_frame(time_ns: i64, update: &UpdateDiagnostics) -> Frame {
+    Frame::Filter {
+        time_ns,
+        sensor: update.sensor.to_string(),
+        innovation: update.innovation.clone(),
+        nis: update.nis,
+        nis_bound: update.nis_bound,
+        gated: update.gated,
+        q_diag: update.q_diag.to_vec(),
+        r_diag: update.r_diag.clone(),
+        p_diag: update.p_diag.to_vec(),
+    }
+}
+
 /// Cells as bytes: 0 unknown, else 1 + round(254 p).
 fn tile_cells(grid: &ProbabilityGrid) -> Vec<u8> {
     let l = grid.limits();
@@ -150,15 +166,11 @@ impl LiveMap {
                     points_voxel: points.voxel as u32,
                 });
             }
-            Event::FilterUpdate { time_ns, update } => self.filter_history.push(FilterRecord::new(
-                *time_ns,
-                update.sensor,
-                update.nis,
-                update.nis_bound,
-                update.gated,
-                &update.q_diag,
-                &update.r_diag,
-            )),
+            Event::FilterUpdate { time_ns, update } => {
+                if let Some(r) = FilterRecord::of(&filter_frame(*time_ns, update)) {
+                    self.filter_history.push(r);
+                }
+            }
             Event::GraphOptimized {
                 nodes,
                 submaps,
@@ -221,17 +233,9 @@ impl LiveMap {
                 submap: *submap as u32,
                 score: *score as f32,
             })],
-            Event::FilterUpdate { time_ns, update } => vec![Item::frame(&Frame::Filter {
-                time_ns: *time_ns,
-                sensor: update.sensor.to_string(),
-                innovation: update.innovation.clone(),
-                nis: update.nis,
-                nis_bound: update.nis_bound,
-                gated: update.gated,
-                q_diag: update.q_diag.to_vec(),
-                r_diag: update.r_diag.clone(),
-                p_diag: update.p_diag.to_vec(),
-            })],
+            Event::FilterUpdate { time_ns, update } => {
+                vec![Item::frame(&filter_frame(*time_ns, update))]
+            }
             _ => Vec::new(),
         }
     }

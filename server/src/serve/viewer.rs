@@ -19,7 +19,7 @@ use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{Path, Query, State as AxumState};
 use axum::http::{HeaderMap, StatusCode};
 use axum::response::Response;
-use mapwright_protocol::{Feed, Frame, SessionInfo, encode};
+use mapwright_protocol::{Feed, Frame, SessionInfo, VERSION, encode};
 use tokio::sync::broadcast::error::RecvError;
 
 use super::App;
@@ -118,11 +118,18 @@ async fn serve_viewer(
             // wait for the viewer to leave or a rerun to start.
             let path = app.store.dir(&id).join("snapshot.bin");
             if let Ok(bytes) = tokio::fs::read(&path).await {
-                for frame in frame_file::frames(&bytes)
-                    .into_iter()
-                    .filter(|f| feed.carries(f))
-                {
-                    socket.send(Message::Binary(frame.into())).await?;
+                let frames = frame_file::frames(&bytes);
+                // A run stored by an older server speaks another version:
+                // its frames would only be rejected; its files still serve.
+                match frames.first().and_then(|f| f.first()) {
+                    Some(&v) if v != VERSION => tracing::warn!(
+                        "session {id}: stored snapshot has protocol version {v}, not {VERSION}; rerun it to view its map"
+                    ),
+                    _ => {
+                        for frame in frames.into_iter().filter(|f| feed.carries(f)) {
+                            socket.send(Message::Binary(frame.into())).await?;
+                        }
+                    }
                 }
             }
             socket
