@@ -109,20 +109,12 @@ pub enum Frame {
     Session(SessionInfo),
     /// A scan was matched.
     Pose {
-        /// Scan time, ns.
-        time_ns: i64,
         /// Global pose (the local pose corrected by the last optimisation).
         pose: Pose,
         /// The node it became, if any.
         node: Option<u32>,
-        /// Match score.
-        score: f32,
-        /// Points used for matching.
-        points: u32,
-        /// Returns after the range filter.
-        points_in: u32,
-        /// After the fine voxel filter.
-        points_voxel: u32,
+        /// Its time and diagnostics.
+        scan: ScanRecord,
     },
     /// A submap changed.
     Submap(Tile),
@@ -206,12 +198,15 @@ pub enum Frame {
     },
 }
 
-/// A matched scan in a [`Frame::History`]: its [`Frame::Pose`] without the
-/// pose.
+/// A matched scan's time and diagnostics, in its [`Frame::Pose`] and in a
+/// [`Frame::History`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ScanRecord {
     /// Scan time, ns.
     pub time_ns: i64,
+    /// Wall-clock time the scan was matched, ms since the run's first
+    /// matched scan (log time over wall time is the real-time factor).
+    pub wall_ms: u32,
     /// Match score.
     pub score: f32,
     /// Points used for matching.
@@ -529,13 +524,16 @@ mod tests {
                 error: None,
             }),
             Frame::Pose {
-                time_ns: -5,
                 pose: Pose::default(),
                 node: Some(4),
-                score: 0.5,
-                points: 200,
-                points_in: 361,
-                points_voxel: 300,
+                scan: ScanRecord {
+                    time_ns: -5,
+                    wall_ms: 70,
+                    score: 0.5,
+                    points: 200,
+                    points_in: 361,
+                    points_voxel: 300,
+                },
             },
             Frame::Submap(tile(TileCells::Full(deflate(&cells)))),
             Frame::Graph {
@@ -589,6 +587,7 @@ mod tests {
             Frame::History {
                 scans: vec![ScanRecord {
                     time_ns: 12,
+                    wall_ms: 300,
                     score: 0.6,
                     points: 170,
                     points_in: 361,

@@ -207,20 +207,7 @@ async fn a_viewer_watches_a_run_and_gets_the_final_state() {
     let live_records: Vec<ScanRecord> = live
         .iter()
         .filter_map(|f| match f {
-            Frame::Pose {
-                time_ns,
-                score,
-                points,
-                points_in,
-                points_voxel,
-                ..
-            } => Some(ScanRecord {
-                time_ns: *time_ns,
-                score: *score,
-                points: *points,
-                points_in: *points_in,
-                points_voxel: *points_voxel,
-            }),
+            Frame::Pose { scan, .. } => Some(*scan),
             _ => None,
         })
         .collect();
@@ -238,6 +225,9 @@ async fn a_viewer_watches_a_run_and_gets_the_final_state() {
     let complete = |got: &[ScanRecord]| {
         assert_eq!(got.len(), matched, "records for {matched} matched scans");
         assert!(got.windows(2).all(|w| w[0].time_ns < w[1].time_ns));
+        // Each stamped by the run's wall clock, in order.
+        assert!(got.windows(2).all(|w| w[0].wall_ms <= w[1].wall_ms));
+        assert!(got.last().is_some_and(|r| r.wall_ms > 0));
         let by_time: HashMap<i64, &ScanRecord> = got.iter().map(|r| (r.time_ns, r)).collect();
         let missing = live_records
             .iter()
@@ -449,9 +439,9 @@ async fn four_sessions_and_twenty_viewers() {
         let mut last = i64::MIN;
         for f in &frames {
             match f {
-                Frame::Pose { time_ns, .. } => {
-                    assert!(*time_ns > last, "poses out of order");
-                    last = *time_ns;
+                Frame::Pose { scan, .. } => {
+                    assert!(scan.time_ns > last, "poses out of order");
+                    last = scan.time_ns;
                 }
                 Frame::SnapshotEnd => last = i64::MIN,
                 _ => {}

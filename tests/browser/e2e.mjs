@@ -136,6 +136,8 @@ try {
   // diagnostics: the same log, the same scans matched in both modes.
   s = await waitForState(page, (s) => s.overlay.scans === s.scans, 'the overlay to fill', 30000);
   assert.ok(s.scans > 1000, `${s.scans} scans plotted`);
+  // Every scan after the first has a wall-clock stamp: the real-time plot.
+  assert.ok(s.realtime_points > 0.9 * s.scans, `${s.realtime_points} real-time factor points`);
   assert.equal(s.selected, id, 'the selection stays on the baseline run');
   // It comes over the diagnostics feed: none of its map.
   assert.equal(s.overlay.submaps, 0, 'the overlay run sends no submaps');

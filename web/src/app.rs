@@ -249,6 +249,7 @@ impl App {
             "final_graph": self.live.final_graph,
             "filter_points": self.live.filter.len(),
             "scans": self.live.scans.len(),
+            "realtime_points": self.live.realtime_series(5.0).len(),
             "overlay": self.overlay.as_ref().map(|o| serde_json::json!({
                 "id": o.id,
                 "scans": o.live.scans.len(),
@@ -348,8 +349,10 @@ impl App {
             let mut open = true;
             let r = egui::Window::new("Diagnostics")
                 .open(&mut open)
-                .default_size([520.0, 460.0])
-                .show(ui.ctx(), |ui| self.diagnostics(ui));
+                .default_size([520.0, 740.0])
+                .show(ui.ctx(), |ui| {
+                    egui::ScrollArea::vertical().show(ui, |ui| self.diagnostics(ui))
+                });
             self.rects.diagnostics = r.map(|r| rect4(r.response.rect));
             self.show_diagnostics = open;
         }
@@ -696,6 +699,18 @@ impl App {
                     p.line(Line::new(
                         format!("score ({label})"),
                         PlotPoints::from(series(l, |s| s.score)),
+                    ));
+                }
+            });
+        ui.label("Real-time factor: log time over wall time, per 5 s of log");
+        Plot::new("realtime")
+            .height(90.0)
+            .legend(Legend::default())
+            .show(ui, |p| {
+                for (label, l) in &runs {
+                    p.line(Line::new(
+                        format!("× real time ({label})"),
+                        PlotPoints::from(l.realtime_series(5.0)),
                     ));
                 }
             });

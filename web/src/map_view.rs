@@ -476,7 +476,7 @@ mod tests {
     use std::cell::RefCell;
     use std::rc::Rc;
 
-    use mapwright_protocol::{Frame, Pose};
+    use mapwright_protocol::{Frame, Pose, ScanRecord};
 
     use super::*;
 
@@ -500,17 +500,20 @@ mod tests {
 
     fn node(n: u32, x: f64) -> Frame {
         Frame::Pose {
-            time_ns: i64::from(n),
             pose: Pose {
                 x,
                 y: 0.0,
                 theta: 0.0,
             },
             node: Some(n),
-            score: 0.5,
-            points: 1,
-            points_in: 1,
-            points_voxel: 1,
+            scan: ScanRecord {
+                time_ns: i64::from(n),
+                wall_ms: 0,
+                score: 0.5,
+                points: 1,
+                points_in: 1,
+                points_voxel: 1,
+            },
         }
     }
 

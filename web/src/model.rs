@@ -112,6 +112,8 @@ pub struct FilterPoint {
 pub struct ScanPoint {
     /// Log time, s.
     pub t: f64,
+    /// Wall-clock time it was matched, s since the run's first scan.
+    pub wall_s: f64,
     /// Match score (mean grid probability).
     pub score: f64,
     /// Returns after the range filter.
@@ -171,6 +173,25 @@ impl LiveMap {
             .partition_point(|(t, _)| ((t - first) as f64 * 1e-9) <= secs)
     }
 
+    /// The real-time factor over the run: at each matched scan, the log
+    /// time over the wall time of the last `window_s` of log (from the
+    /// first scan while less has passed), as `[log time, factor]`.
+    pub fn realtime_series(&self, window_s: f64) -> Vec<[f64; 2]> {
+        let mut out = Vec::with_capacity(self.scans.len());
+        let mut start = 0;
+        for (i, s) in self.scans.iter().enumerate() {
+            while start + 1 < i && s.t - self.scans[start + 1].t >= window_s {
+                start += 1;
+            }
+            let from = &self.scans[start];
+            let wall = s.wall_s - from.wall_s;
+            if wall > 0.0 {
+                out.push([s.t, (s.t - from.t) / wall]);
+            }
+        }
+        out
+    }
+
     /// Applies one binary frame; a frame that does not decode is counted
     /// and dropped.
     pub fn apply_bytes(&mut self, bytes: &[u8]) {
@@ -217,26 +238,12 @@ impl LiveMap {
                 self.final_graph = false;
                 self.session = Some(info);
             }
-            Frame::Pose {
-                time_ns,
-                pose,
-                node,
-                score,
-                points,
-                points_in,
-                points_voxel,
-            } => {
+            Frame::Pose { pose, node, scan } => {
                 self.current = Some(pose);
                 if node.is_some_and(|n| n as usize == self.nodes.len()) {
-                    self.nodes.push((time_ns, pose));
+                    self.nodes.push((scan.time_ns, pose));
                 }
-                self.push_scan(ScanRecord {
-                    time_ns,
-                    score,
-                    points,
-                    points_in,
-                    points_voxel,
-                });
+                self.push_scan(scan);
             }
             Frame::Submap(tile) => self.apply_tile(tile),
             Frame::Graph {
@@ -297,6 +304,7 @@ impl LiveMap {
         let t = self.seconds(r.time_ns);
         self.scans.push(ScanPoint {
             t,
+            wall_s: f64::from(r.wall_ms) * 1e-3,
             score: f64::from(r.score),
             points_in: r.points_in,
             points_voxel: r.points_voxel,
@@ -506,20 +514,68 @@ mod tests {
     }
 
     #[test]
+    fn the_realtime_series_follows_the_speed_over_its_window() {
+        let mut map = LiveMap::default();
+        // 10 scans a second of log; 20× real time for 30 s of log, then a
+        // stall at 2× for 10 s, then 20× again.
+        let mut wall_s = 0.0f64;
+        let mut records = Vec::new();
+        for i in 0..600 {
+            let t = f64::from(i) * 0.1;
+            wall_s += if (30.0..40.0).contains(&t) {
+                0.05
+            } else {
+                0.005
+            };
+            records.push(ScanRecord {
+                time_ns: 1_000_000_000 + i64::from(i) * 100_000_000,
+                wall_ms: (wall_s * 1e3).round() as u32,
+                score: 0.5,
+                points: 100,
+                points_in: 361,
+                points_voxel: 300,
+            });
+        }
+        map.apply(Frame::History {
+            scans: records,
+            filter: Vec::new(),
+        });
+        let series = map.realtime_series(5.0);
+        let at = |t: f64| {
+            series
+                .iter()
+                .find(|p| p[0] >= t)
+                .map(|p| p[1])
+                .unwrap_or_default()
+        };
+        for (t, want) in [(20.0, 20.0), (38.0, 2.0), (55.0, 20.0)] {
+            assert!(
+                (at(t) - want).abs() < 0.1 * want,
+                "at {t} s: {} not {want}",
+                at(t)
+            );
+        }
+        assert!(series.windows(2).all(|w| w[0][0] < w[1][0]));
+    }
+
+    #[test]
     fn nodes_matched_after_an_optimisation_stay_at_the_end() {
         let mut map = LiveMap::default();
         for n in 0..3 {
             map.apply(Frame::Pose {
-                time_ns: n,
                 pose: Pose {
                     x: n as f64,
                     ..Pose::default()
                 },
                 node: Some(n as u32),
-                score: 0.5,
-                points: 100,
-                points_in: 180,
-                points_voxel: 170,
+                scan: ScanRecord {
+                    time_ns: n,
+                    wall_ms: 0,
+                    score: 0.5,
+                    points: 100,
+                    points_in: 180,
+                    points_voxel: 170,
+                },
             });
         }
         map.apply(Frame::Graph {
@@ -536,6 +592,7 @@ mod tests {
     fn a_snapshots_history_replaces_the_diagnostics() {
         let record = |i: i64| ScanRecord {
             time_ns: 1_000_000_000 + i * 100_000_000,
+            wall_ms: i as u32,
             score: 0.5,
             points: 100 + i as u32,
             points_in: 361,

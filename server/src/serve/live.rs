@@ -46,6 +46,10 @@ pub struct LiveMap {
     scan_sent: Option<Instant>,
     /// Every matched scan's diagnostics (thinned), for snapshots.
     scan_history: Thinned<ScanRecord>,
+    /// The latest scan's, for its live frame.
+    last_record: Option<ScanRecord>,
+    /// When the first scan was matched: the run's wall clock starts there.
+    started: Option<Instant>,
     /// Every filter update's diagnostics (thinned), for snapshots.
     filter_history: Thinned<FilterRecord>,
 }
@@ -158,13 +162,16 @@ impl LiveMap {
                     self.local_nodes.push((*time_ns, *local_pose));
                 }
                 self.last_scan = Some((*time_ns, *local_pose, scan.clone()));
-                self.scan_history.push(ScanRecord {
+                let record = ScanRecord {
                     time_ns: *time_ns,
+                    wall_ms: self.wall_ms(),
                     score: *score as f32,
                     points: points.matched as u32,
                     points_in: points.returns as u32,
                     points_voxel: points.voxel as u32,
-                });
+                };
+                self.scan_history.push(record);
+                self.last_record = Some(record);
             }
             Event::FilterUpdate { time_ns, update } => {
                 if let Some(r) = FilterRecord::of(&filter_frame(*time_ns, update)) {
@@ -192,26 +199,26 @@ impl LiveMap {
         }
     }
 
+    /// Wall-clock milliseconds since the run's first scan.
+    fn wall_ms(&mut self) -> u32 {
+        let started = *self.started.get_or_insert_with(Instant::now);
+        u32::try_from(started.elapsed().as_millis()).unwrap_or(u32::MAX)
+    }
+
     /// Takes in an event and returns what live viewers should get for it.
     pub fn apply_live(&mut self, e: &Event) -> Vec<Item> {
         self.apply(e);
         match e {
             Event::Pose {
-                time_ns,
-                local_pose,
-                node,
-                score,
-                points,
-                ..
+                local_pose, node, ..
             } => {
+                let Some(scan) = self.last_record else {
+                    return Vec::new();
+                };
                 let mut items = vec![Item::frame(&Frame::Pose {
-                    time_ns: *time_ns,
                     pose: pose(&(self.correction() * local_pose)),
                     node: node.map(|n| n as u32),
-                    score: *score as f32,
-                    points: points.matched as u32,
-                    points_in: points.returns as u32,
-                    points_voxel: points.voxel as u32,
+                    scan,
                 })];
                 let interval = Duration::from_millis(SCAN_INTERVAL_MS);
                 if self.scan_sent.is_none_or(|t| t.elapsed() >= interval)
