@@ -144,6 +144,18 @@ try {
   console.log(`overlay: ${s.overlay.scans} scans, ${s.overlay.filter_points} filter updates of the improved run`);
   await page.screenshot({ path: join(artifacts, 'diagnostics-overlay.png') });
 
+  // Scrub the timeline back to about half way: the map shows the run as it
+  // was, and every plot marks the time.
+  const total = s.nodes_drawn;
+  const [sx, sy, sw, sh] = s.rects.timeline_slider;
+  // The rectangle holds the track and the value box after it.
+  await page.mouse.click(sx + sw * 0.35, sy + sh / 2);
+  s = await waitForState(page, (s) => s.timeline_cursor_s !== null, 'the timeline to scrub', 10000);
+  assert.ok(s.nodes_drawn > 0.2 * total && s.nodes_drawn < 0.8 * total, `${s.nodes_drawn} of ${total} nodes drawn`);
+  assert.ok(s.timeline_cursor_s > 0, `cursor at ${s.timeline_cursor_s} s`);
+  console.log(`timeline: ${s.nodes_drawn} of ${total} nodes at t = ${s.timeline_cursor_s.toFixed(1)} s`);
+  await page.screenshot({ path: join(artifacts, 'timeline.png') });
+
   // Download the PGM (what the PGM button links to) and parse it.
   const pgm = Buffer.from(await (await fetch(`${server.url}/api/sessions/${id}/map.pgm`)).arrayBuffer());
   const { width, height, cells } = parsePgm(pgm);

@@ -3,7 +3,7 @@
 //! through a [`Backend`], so the UI runs natively in tests.
 
 use egui::{Color32, Rect};
-use egui_plot::{HLine, Legend, Line, Plot, PlotPoints};
+use egui_plot::{HLine, Legend, Line, Plot, PlotPoints, PlotUi, VLine};
 
 use crate::map_view::{Drawn, MapView};
 use crate::model::{LiveMap, SessionRow, sibling};
@@ -81,6 +81,7 @@ struct Rects {
     upload: [f32; 4],
     diagnostics_button: [f32; 4],
     diagnostics: Option<[f32; 4]>,
+    timeline_slider: [f32; 4],
 }
 
 fn rect4(r: Rect) -> [f32; 4] {
@@ -261,6 +262,7 @@ impl App {
             "diagnostics_open": self.show_diagnostics,
             "upload": self.backend.upload(),
             "error": self.error,
+            "timeline_cursor_s": self.timeline_cursor_s(),
             "rects": self.rects,
         })
         .to_string()
@@ -494,7 +496,7 @@ impl App {
             // that stands adds none).
             ui.selectable_value(&mut self.scrub_by_time, false, "node");
             ui.selectable_value(&mut self.scrub_by_time, true, "time");
-            let changed = if self.scrub_by_time {
+            let slider = if self.scrub_by_time {
                 let mut secs = match k {
                     0 => 0.0,
                     k => self.live.node_time_s(k - 1).unwrap_or(duration),
@@ -510,14 +512,14 @@ impl App {
                 } else {
                     self.live.nodes_until_s(secs)
                 };
-                slider.changed()
+                slider
             } else {
                 ui.add(
                     egui::Slider::new(&mut k, 0..=n.max(1)).clamping(egui::SliderClamping::Always),
                 )
-                .changed()
             };
-            if changed {
+            self.rects.timeline_slider = rect4(slider.rect);
+            if slider.changed() {
                 self.view.until_node = (k < n).then_some(k);
                 self.playing = false;
             }
@@ -561,6 +563,14 @@ impl App {
         });
     }
 
+    /// The log time the timeline is scrubbed back to, on the diagnostics
+    /// plots' axis; `None` at the end of the run.
+    fn timeline_cursor_s(&self) -> Option<f64> {
+        let k = self.view.until_node?;
+        let &(t, _) = self.live.nodes.get(k.checked_sub(1)?)?;
+        self.live.plot_time_s(t)
+    }
+
     fn diagnostics(&mut self, ui: &mut egui::Ui) {
         self.overlay_choice(ui);
         let mode_of = |id: &str| {
@@ -580,6 +590,15 @@ impl App {
             }
             runs.push((label, &o.live));
         }
+        // Where the timeline stands, when it is scrubbed back: a line on
+        // every plot.
+        let cursor = self.timeline_cursor_s();
+        let mark = |p: &mut PlotUi<'_>| {
+            if let Some(t) = cursor {
+                // A colour of its own, so the series keep theirs.
+                p.vline(VLine::new("timeline", t).color(Color32::from_gray(150)));
+            }
+        };
         let filtered: Vec<&(String, &LiveMap)> =
             runs.iter().filter(|(_, l)| !l.filter.is_empty()).collect();
         if filtered.is_empty() {
@@ -599,6 +618,7 @@ impl App {
                 .height(110.0)
                 .legend(Legend::default())
                 .show(ui, |p| {
+                    mark(p);
                     for (odometry, sensor) in sensors.into_iter().filter(|(o, _)| present(*o)) {
                         for (label, l) in &filtered {
                             let nis = filter_series(l, odometry, |f| f.nis);
@@ -625,6 +645,7 @@ impl App {
                 .height(90.0)
                 .legend(Legend::default())
                 .show(ui, |p| {
+                    mark(p);
                     let terms = [
                         (true, 0, "speed"),
                         (true, 1, "yaw rate"),
@@ -648,6 +669,7 @@ impl App {
                 .height(90.0)
                 .legend(Legend::default())
                 .show(ui, |p| {
+                    mark(p);
                     for (label, l) in &filtered {
                         for (odometry, sensor) in sensors {
                             let r = filter_series(l, odometry, |f| f.r0);
@@ -671,6 +693,7 @@ impl App {
             .height(110.0)
             .legend(Legend::default())
             .show(ui, |p| {
+                mark(p);
                 for (i, (label, l)) in runs.iter().enumerate() {
                     // The range and voxel filters are the same in both
                     // modes: the selected run's (the first) are enough.
@@ -695,6 +718,7 @@ impl App {
             .height(90.0)
             .legend(Legend::default())
             .show(ui, |p| {
+                mark(p);
                 for (label, l) in &runs {
                     p.line(Line::new(
                         format!("score ({label})"),
@@ -707,6 +731,7 @@ impl App {
             .height(90.0)
             .legend(Legend::default())
             .show(ui, |p| {
+                mark(p);
                 for (label, l) in &runs {
                     p.line(Line::new(
                         format!("× real time ({label})"),

@@ -201,6 +201,12 @@ impl LiveMap {
         }
     }
 
+    /// A log time on the diagnostics plots' axis (s since the first
+    /// plotted record), once there is one.
+    pub fn plot_time_s(&self, time_ns: i64) -> Option<f64> {
+        Some((time_ns - self.first_time_ns?) as f64 * 1e-9)
+    }
+
     fn seconds(&mut self, time_ns: i64) -> f64 {
         let first = *self.first_time_ns.get_or_insert(time_ns);
         (time_ns - first) as f64 * 1e-9
