@@ -9,7 +9,7 @@ use std::process::{Child, Command, Stdio};
 
 use futures_util::StreamExt;
 use mapwright_engine::slam::{self, SlamConfig, events};
-use mapwright_protocol::{Frame, ScanRecord, decode, tile_cells};
+use mapwright_protocol::{Frame, ScanRecord, VERSION, decode, encode, tile_cells};
 use tokio_tungstenite::WebSocketStream;
 use tokio_tungstenite::tungstenite::Message;
 
@@ -329,6 +329,45 @@ async fn a_viewer_watches_a_run_and_gets_the_final_state() {
     for (row, (t, p)) in rows.iter().zip(nodes) {
         assert!((row[0] - *t as f64 * 1e-9).abs() < 1e-6);
         assert!((row[1] - p.x).abs() < 1e-5 && (row[2] - p.y).abs() < 1e-5);
+    }
+}
+
+/// A snapshot stored by a server of another protocol version is not sent
+/// (a viewer would reject every frame); one of this version is.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stored_snapshot_of_another_version_is_not_sent() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = start(dir.path());
+    let id = create(&server.addr, br#"{"name": "stored"}"#);
+    let session_dir = dir.path().join("sessions").join(&id);
+    std::fs::create_dir_all(&session_dir).unwrap();
+    let closures = Frame::LoopClosures(vec![(1, 0, 0.7)]);
+    let current = encode(&closures);
+    let mut older = current.clone();
+    older[0] = VERSION - 1;
+    for (frame, sent) in [(older, false), (current, true)] {
+        let mut file = (frame.len() as u32).to_le_bytes().to_vec();
+        file.extend_from_slice(&frame);
+        std::fs::write(session_dir.join("snapshot.bin"), file).unwrap();
+        let url = format!("ws://{}/api/sessions/{id}/live", server.addr);
+        let (mut ws, _) = tokio_tungstenite::connect_async(url).await.unwrap();
+        let mut got = Vec::new();
+        loop {
+            let msg = tokio::time::timeout(std::time::Duration::from_secs(10), ws.next())
+                .await
+                .expect("the snapshot comes")
+                .expect("the feed stays open")
+                .unwrap();
+            let Message::Binary(bytes) = msg else {
+                continue;
+            };
+            match decode(&bytes).expect("every frame sent decodes") {
+                Frame::SnapshotEnd => break,
+                f => got.push(f),
+            }
+        }
+        assert!(matches!(got.first(), Some(Frame::Session(_))), "{got:?}");
+        assert_eq!(got.contains(&closures), sent, "{got:?}");
     }
 }
 
