@@ -446,7 +446,11 @@ impl App {
                     {
                         clicked = Some(s.id.clone());
                     }
-                    let p = s.progress.clone().unwrap_or_default();
+                    // The selected run's own feed is fresher than the list.
+                    let live = (selected && s.state == "running")
+                        .then(|| self.live.progress_row())
+                        .flatten();
+                    let p = live.or_else(|| s.progress.clone()).unwrap_or_default();
                     ui.label(format!(
                         "{} · {} nodes · {} loop closures · {:.1}× real time",
                         s.state, p.nodes, p.loop_closures, p.realtime_factor

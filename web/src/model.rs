@@ -201,6 +201,21 @@ impl LiveMap {
         }
     }
 
+    /// Where the run stands by its live feed (progress frames, nodes and
+    /// loop closures as they come): fresher than the session list, which
+    /// is polled once a second. `None` before the first progress frame.
+    pub fn progress_row(&self) -> Option<Progress> {
+        let (percent, log_time_s, scans, realtime_factor) = self.progress?;
+        Some(Progress {
+            percent,
+            log_time_s,
+            scans,
+            nodes: self.nodes.len() as u64,
+            loop_closures: self.loop_closures.len() as u64,
+            realtime_factor,
+        })
+    }
+
     /// A log time on the diagnostics plots' axis (s since the first
     /// plotted record), once there is one.
     pub fn plot_time_s(&self, time_ns: i64) -> Option<f64> {
@@ -562,6 +577,43 @@ mod tests {
             );
         }
         assert!(series.windows(2).all(|w| w[0][0] < w[1][0]));
+    }
+
+    #[test]
+    fn the_live_feed_gives_the_progress_row() {
+        let mut map = LiveMap::default();
+        assert_eq!(map.progress_row(), None);
+        for n in 0..3u32 {
+            map.apply(Frame::Pose {
+                pose: Pose::default(),
+                node: Some(n),
+                scan: ScanRecord {
+                    time_ns: i64::from(n),
+                    wall_ms: 0,
+                    score: 0.5,
+                    points: 100,
+                    points_in: 180,
+                    points_voxel: 170,
+                },
+            });
+        }
+        map.apply(Frame::LoopClosure {
+            node: 2,
+            submap: 0,
+            score: 0.7,
+        });
+        map.apply(Frame::Progress {
+            percent: Some(40.0),
+            log_time_s: 12.0,
+            scans: 3,
+            realtime_factor: 25.0,
+        });
+        let p = map.progress_row().unwrap();
+        assert_eq!(
+            (p.percent, p.scans, p.nodes, p.loop_closures),
+            (Some(40.0), 3, 3, 1)
+        );
+        assert_eq!((p.log_time_s, p.realtime_factor), (12.0, 25.0));
     }
 
     #[test]
