@@ -102,6 +102,29 @@ fn filter_series(
         .collect()
 }
 
+/// A diagnostics plot under its title, with a legend and, when the timeline
+/// is scrubbed back, a line at its time (`cursor`, on the plots' axis).
+fn titled_plot(
+    ui: &mut egui::Ui,
+    title: &str,
+    id: &str,
+    height: f32,
+    cursor: Option<f64>,
+    body: impl FnOnce(&mut PlotUi<'_>),
+) {
+    ui.label(title);
+    Plot::new(id)
+        .height(height)
+        .legend(Legend::default())
+        .show(ui, |p| {
+            body(p);
+            if let Some(t) = cursor {
+                // A colour of its own, so the series keep theirs.
+                p.vline(VLine::new("timeline", t).color(Color32::from_gray(150)));
+            }
+        });
+}
+
 /// A second run whose diagnostics are plotted beside the selected one's.
 struct Overlay {
     id: String,
@@ -597,12 +620,6 @@ impl App {
         // Where the timeline stands, when it is scrubbed back: a line on
         // every plot.
         let cursor = self.timeline_cursor_s();
-        let mark = |p: &mut PlotUi<'_>| {
-            if let Some(t) = cursor {
-                // A colour of its own, so the series keep theirs.
-                p.vline(VLine::new("timeline", t).color(Color32::from_gray(150)));
-            }
-        };
         let filtered: Vec<&(String, &LiveMap)> =
             runs.iter().filter(|(_, l)| !l.filter.is_empty()).collect();
         if filtered.is_empty() {
@@ -617,12 +634,13 @@ impl App {
                     .iter()
                     .any(|(_, l)| l.filter.iter().any(|f| f.odometry == odometry))
             };
-            ui.label("AUKF normalised innovation squared per measurement, and its χ² bound");
-            Plot::new("nis")
-                .height(110.0)
-                .legend(Legend::default())
-                .show(ui, |p| {
-                    mark(p);
+            titled_plot(
+                ui,
+                "AUKF normalised innovation squared per measurement, and its χ² bound",
+                "nis",
+                110.0,
+                cursor,
+                |p| {
                     for (odometry, sensor) in sensors.into_iter().filter(|(o, _)| present(*o)) {
                         for (label, l) in &filtered {
                             let nis = filter_series(l, odometry, |f| f.nis);
@@ -641,15 +659,15 @@ impl App {
                             p.hline(HLine::new(format!("χ² bound ({sensor})"), b));
                         }
                     }
-                });
-            ui.label(
-                "AUKF innovation: odometry speed (m/s) and yaw rate (rad/s), matched pose x and y (m)",
+                },
             );
-            Plot::new("innovation")
-                .height(90.0)
-                .legend(Legend::default())
-                .show(ui, |p| {
-                    mark(p);
+            titled_plot(
+                ui,
+                "AUKF innovation: odometry speed (m/s) and yaw rate (rad/s), matched pose x and y (m)",
+                "innovation",
+                90.0,
+                cursor,
+                |p| {
                     let terms = [
                         (true, 0, "speed"),
                         (true, 1, "yaw rate"),
@@ -667,13 +685,15 @@ impl App {
                             }
                         }
                     }
-                });
-            ui.label("Adapted noise: R (first term, per measurement) and Q (v)");
-            Plot::new("noise")
-                .height(90.0)
-                .legend(Legend::default())
-                .show(ui, |p| {
-                    mark(p);
+                },
+            );
+            titled_plot(
+                ui,
+                "Adapted noise: R (first term, per measurement) and Q (v)",
+                "noise",
+                90.0,
+                cursor,
+                |p| {
                     for (label, l) in &filtered {
                         for (odometry, sensor) in sensors {
                             let r = filter_series(l, odometry, |f| f.r0);
@@ -687,17 +707,19 @@ impl App {
                         let q: Vec<[f64; 2]> = l.filter.iter().map(|f| [f.t, f.q_v]).collect();
                         p.line(Line::new(format!("Q v ({label})"), PlotPoints::from(q)));
                     }
-                });
+                },
+            );
         }
         let series = |l: &LiveMap, f: fn(&crate::model::ScanPoint) -> f64| -> Vec<[f64; 2]> {
             l.scans.iter().map(|s| [s.t, f(s)]).collect()
         };
-        ui.label("Points per scan through each filter");
-        Plot::new("points")
-            .height(110.0)
-            .legend(Legend::default())
-            .show(ui, |p| {
-                mark(p);
+        titled_plot(
+            ui,
+            "Points per scan through each filter",
+            "points",
+            110.0,
+            cursor,
+            |p| {
                 for (i, (label, l)) in runs.iter().enumerate() {
                     // The range and voxel filters are the same in both
                     // modes: the selected run's (the first) are enough.
@@ -716,33 +738,31 @@ impl App {
                         PlotPoints::from(series(l, |s| f64::from(s.points))),
                     ));
                 }
-            });
-        ui.label("Scan-matching score");
-        Plot::new("score")
-            .height(90.0)
-            .legend(Legend::default())
-            .show(ui, |p| {
-                mark(p);
-                for (label, l) in &runs {
-                    p.line(Line::new(
-                        format!("score ({label})"),
-                        PlotPoints::from(series(l, |s| s.score)),
-                    ));
-                }
-            });
-        ui.label("Real-time factor: log time over wall time, per 5 s of log");
-        Plot::new("realtime")
-            .height(90.0)
-            .legend(Legend::default())
-            .show(ui, |p| {
-                mark(p);
+            },
+        );
+        titled_plot(ui, "Scan-matching score", "score", 90.0, cursor, |p| {
+            for (label, l) in &runs {
+                p.line(Line::new(
+                    format!("score ({label})"),
+                    PlotPoints::from(series(l, |s| s.score)),
+                ));
+            }
+        });
+        titled_plot(
+            ui,
+            "Real-time factor: log time over wall time, per 5 s of log",
+            "realtime",
+            90.0,
+            cursor,
+            |p| {
                 for (label, l) in &runs {
                     p.line(Line::new(
                         format!("× real time ({label})"),
                         PlotPoints::from(l.realtime_series(5.0)),
                     ));
                 }
-            });
+            },
+        );
         for (label, l) in &runs {
             if let Some((_, log_s, scans, rtf)) = l.progress {
                 ui.label(format!(
