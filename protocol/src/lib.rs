@@ -15,7 +15,7 @@
 //! a full [`Frame::Submap`], [`Frame::Graph`] with all node poses, the loop
 //! closures, the latest [`Frame::Scan`], the run's diagnostics so far in
 //! [`Frame::History`], then [`Frame::SnapshotEnd`] — and incremental frames
-//! after that.
+//! after that; the [`Feed::Diagnostics`] feed leaves the map's frames out.
 //! A viewer that falls behind is sent a fresh snapshot instead of the
 //! frames it missed. New frame kinds are appended (older decoders reject
 //! them with [`DecodeError`]); any other change bumps [`VERSION`].
