@@ -88,6 +88,13 @@ fn http(addr: &str, method: &str, path: &str, body: &[u8]) -> (u16, Vec<u8>) {
 }
 
 /// Creates a session from a JSON body; returns its id.
+/// A text file the server must have: its body.
+fn download(addr: &str, path: &str) -> String {
+    let (status, body) = http(addr, "GET", path, b"");
+    assert_eq!(status, 200, "GET {path}");
+    String::from_utf8(body).unwrap()
+}
+
 fn create(addr: &str, body: &[u8]) -> String {
     let (status, body) = http(addr, "POST", "/api/sessions", body);
     assert_eq!(status, 201);
@@ -214,14 +221,9 @@ async fn a_viewer_watches_a_run_and_gets_the_final_state() {
     // Every matched scan has its record (scans.tum has a line per matched
     // scan), in time order; every pose seen live is among them, as sent (a
     // viewer moved to a snapshot misses some live).
-    let (status, scans_tum) = http(
-        &server.addr,
-        "GET",
-        &format!("/api/sessions/{id}/scans.tum"),
-        b"",
-    );
-    assert_eq!(status, 200);
-    let matched = String::from_utf8(scans_tum).unwrap().lines().count();
+    let matched = download(&server.addr, &format!("/api/sessions/{id}/scans.tum"))
+        .lines()
+        .count();
     let complete = |got: &[ScanRecord]| {
         assert_eq!(got.len(), matched, "records for {matched} matched scans");
         assert!(got.windows(2).all(|w| w[0].time_ns < w[1].time_ns));
@@ -313,15 +315,7 @@ async fn a_viewer_watches_a_run_and_gets_the_final_state() {
     };
     assert_eq!((nodes.len(), submaps.len()), sample_graph_size());
     // The same node poses as the trajectory download.
-    let (status, tum) = http(
-        &server.addr,
-        "GET",
-        &format!("/api/sessions/{id}/trajectory.tum"),
-        b"",
-    );
-    assert_eq!(status, 200);
-    let rows: Vec<Vec<f64>> = String::from_utf8(tum)
-        .unwrap()
+    let rows: Vec<Vec<f64>> = download(&server.addr, &format!("/api/sessions/{id}/trajectory.tum"))
         .lines()
         .map(|l| l.split_whitespace().map(|v| v.parse().unwrap()).collect())
         .collect();

@@ -174,9 +174,7 @@ impl LiveMap {
                 self.last_record = Some(record);
             }
             Event::FilterUpdate { time_ns, update } => {
-                if let Some(r) = FilterRecord::of(&filter_frame(*time_ns, update)) {
-                    self.filter_history.push(r);
-                }
+                self.record_filter(&filter_frame(*time_ns, update));
             }
             Event::GraphOptimized {
                 nodes,
@@ -205,8 +203,20 @@ impl LiveMap {
         u32::try_from(started.elapsed().as_millis()).unwrap_or(u32::MAX)
     }
 
+    fn record_filter(&mut self, frame: &Frame) {
+        if let Some(r) = FilterRecord::of(frame) {
+            self.filter_history.push(r);
+        }
+    }
+
     /// Takes in an event and returns what live viewers should get for it.
     pub fn apply_live(&mut self, e: &Event) -> Vec<Item> {
+        // A filter update's frame is both the record and the item: built once.
+        if let Event::FilterUpdate { time_ns, update } = e {
+            let frame = filter_frame(*time_ns, update);
+            self.record_filter(&frame);
+            return vec![Item::frame(&frame)];
+        }
         self.apply(e);
         match e {
             Event::Pose {
@@ -240,9 +250,6 @@ impl LiveMap {
                 submap: *submap as u32,
                 score: *score as f32,
             })],
-            Event::FilterUpdate { time_ns, update } => {
-                vec![Item::frame(&filter_frame(*time_ns, update))]
-            }
             _ => Vec::new(),
         }
     }
