@@ -625,7 +625,8 @@ mod tests {
     #[test]
     fn the_gate_resists_a_slip_burst() {
         let run = |adaptive: bool| {
-            // A tight gate (the default 0.9999 lets more of a burst through).
+            // A tighter gate than the default 0.99 (which lets more of a
+            // burst through).
             let mut config = UkfConfig::default();
             config.adaptive.gate_probability = Some(0.95);
             let mut f = if adaptive {
