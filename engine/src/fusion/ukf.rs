@@ -18,6 +18,11 @@
 //!   back in. Per component, because the wheels' speed and yaw rate fail
 //!   apart: a glitch in one should not discard the other (a joint gate cost
 //!   the simulator's heavy-tailed scenario a third of the gain);
+//! - wheel-slip detection ([`super::slip`]): while the mean of the last few
+//!   yaw-rate innovations says the wheels disagree with the gyro, both
+//!   odometry components are rejected, since a slipping wheel corrupts the
+//!   speed too and a slip held for a second would otherwise be learnt as a
+//!   gyro bias;
 //! - Sage–Husa estimation of the measurement noise Ψ (= R) and process noise
 //!   Φ (= Q) with forgetting factor φ, from updates that passed the gate,
 //!   clamped to [min_scale, max_scale] × their configured values:
@@ -30,6 +35,7 @@
 
 use nalgebra::{SMatrix, SVector};
 
+use super::slip::{SlipConfig, SlipDetector};
 use super::unscented::{self, AngleMask, SigmaParams, Weights};
 use crate::geometry::normalize_angle;
 
@@ -104,6 +110,9 @@ pub struct AdaptiveConfig {
     pub min_scale: f64,
     /// Upper clamp of an adapted noise variance, × its configured value.
     pub max_scale: f64,
+    /// Wheel-slip detection (with the gate on): while the wheels' yaw rate
+    /// stays off the gyro's, both odometry components are rejected.
+    pub slip: SlipConfig,
 }
 
 impl Default for AdaptiveConfig {
@@ -114,6 +123,7 @@ impl Default for AdaptiveConfig {
             gate_probability: Some(0.99),
             min_scale: 0.1,
             max_scale: 100.0,
+            slip: SlipConfig::default(),
         }
     }
 }
@@ -158,6 +168,7 @@ impl UkfConfig {
             if !(a.min_scale > 0.0 && a.min_scale <= 1.0 && a.max_scale >= 1.0) {
                 return Err("adaptive: need 0 < min_scale ≤ 1 ≤ max_scale".into());
             }
+            a.slip.validate().map_err(|e| format!("adaptive.{e}"))?;
         }
         Ok(())
     }
@@ -214,6 +225,10 @@ pub struct Ukf {
     since_update_s: f64,
     /// The odometry's χ² bounds, if gated.
     odometry_gate: Option<Gate>,
+    /// The wheel-slip detector, if gated and configured.
+    slip: Option<SlipDetector>,
+    /// Seconds predicted since the last odometry update (for the detector).
+    since_odometry_s: f64,
 }
 
 fn squares<const M: usize>(std: &[f64; M]) -> SVector<f64, M> {
@@ -274,6 +289,14 @@ impl Ukf {
             r_pose: squares(&config.pose_std),
             sigmas: None,
             since_update_s: 0.0,
+            since_odometry_s: 0.0,
+            slip: adaptive
+                .as_ref()
+                .filter(|a| a.gate_probability.is_some())
+                .and_then(|a| {
+                    let gate = chi2_quantile(1, a.gate_probability?);
+                    SlipDetector::new(&a.slip, gate.sqrt())
+                }),
             odometry_gate: adaptive
                 .as_ref()
                 .and_then(|a| a.gate_probability)
@@ -340,6 +363,9 @@ impl Ukf {
 
     /// Advances the state by `dt` seconds; `gyro` is the measured yaw rate.
     pub fn predict(&mut self, dt: f64, gyro: Option<f64>) {
+        if let (Some(d), Some(g)) = (&mut self.slip, gyro) {
+            d.add_gyro(dt, g);
+        }
         self.propagate(dt, self.q_rate * dt, |s| process(s, dt, gyro));
     }
 
@@ -383,6 +409,7 @@ impl Ukf {
         self.p = p;
         self.sigmas = Some(moved);
         self.since_update_s += dt;
+        self.since_odometry_s += dt;
     }
 
     /// Updates with wheel odometry: forward speed and yaw rate.
@@ -393,6 +420,7 @@ impl Ukf {
             SVector::<f64, 2>::new(s[3], s[4])
         })?;
         self.r_odometry = r;
+        self.since_odometry_s = 0.0;
         Some(d)
     }
 
@@ -456,9 +484,18 @@ impl Ukf {
         let gate = adaptive.as_ref().and(self.odometry_gate);
         let mut gated_parts = [false; M];
         if let Some(g) = gate {
+            // The odometry's yaw rate, against the gyro's prediction.
+            let slipping = match (&mut self.slip, M) {
+                (Some(d), 2) => d.observe(nu[1], s[(1, 1)].sqrt(), self.since_odometry_s),
+                _ => false,
+            };
             let mut r_used = r_diag;
             for i in 0..M {
-                let c = inflation(nu[i], pzz[(i, i)], r_diag[i], g.component);
+                let c = if slipping {
+                    REJECTION
+                } else {
+                    inflation(nu[i], pzz[(i, i)], r_diag[i], g.component)
+                };
                 gated_parts[i] = c > 1.0;
                 r_used[i] *= c;
             }
@@ -521,8 +558,11 @@ fn inflation(nu: f64, pzz: f64, r: f64, bound: f64) -> f64 {
     if nu * nu <= bound * (pzz + r) {
         return 1.0;
     }
-    ((nu * nu / bound - pzz) / r).clamp(1.0, 1e6)
+    ((nu * nu / bound - pzz) / r).clamp(1.0, REJECTION)
 }
+
+/// The largest inflation of a measurement noise: a rejection in effect.
+const REJECTION: f64 = 1e6;
 
 /// The `p`-quantile of the χ² distribution with `k` ≤ 3 degrees of freedom
 /// (the measurement sizes here), by bisection on its CDF.
@@ -620,6 +660,45 @@ mod tests {
         );
         // The speed moved far less than a plain update would have moved it.
         assert!((glitch.state()[3] - 1.0).abs() < 0.1, "{}", glitch.state());
+    }
+
+    #[test]
+    fn a_yaw_slip_burst_does_not_drag_the_bias() {
+        // The wheels report 0.1 rad/s (2σ) too much for 1.5 s: each sample
+        // passes the χ² gate, but not their mean.
+        let bias_after_slip = |slip: SlipConfig| {
+            let mut config = UkfConfig::default();
+            config.adaptive.slip = slip;
+            let mut f = Ukf::adaptive(config);
+            let mut slipped = 0;
+            for i in 0..500 {
+                f.predict(0.04, Some(0.0));
+                let w = if (300..338).contains(&i) { 0.1 } else { 0.0 };
+                slipped += usize::from(f.update_odometry(1.0, w).unwrap().gated);
+                if i == 299 {
+                    assert!(f.state()[5].abs() < 1e-3, "{}", f.state());
+                }
+            }
+            (f.state()[5], f.state()[2], slipped)
+        };
+        let off = SlipConfig {
+            window: 0,
+            ..SlipConfig::default()
+        };
+        let (b_off, theta_off, _) = bias_after_slip(off);
+        let (b_on, theta_on, slipped) = bias_after_slip(SlipConfig::default());
+        assert!(slipped >= 25, "{slipped} updates rejected");
+        // Truth: no bias, no turn. Without the detector the slip reads as a
+        // bias and a turn.
+        assert!(b_off < -1e-3 && theta_off > 0.01, "{b_off} {theta_off}");
+        assert!(
+            b_on.abs() < 0.3 * b_off.abs(),
+            "bias {b_on} with, {b_off} without"
+        );
+        assert!(
+            theta_on.abs() < 0.3 * theta_off.abs(),
+            "θ {theta_on} with, {theta_off} without"
+        );
     }
 
     #[test]
