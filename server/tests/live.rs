@@ -522,7 +522,12 @@ async fn a_slow_viewer_is_moved_to_a_snapshot_instead_of_queued() {
     assert_eq!(upload.join().unwrap(), 202);
     let (fast_frames, _) = fast.await.unwrap();
 
-    // Only now does the slow viewer read.
+    // Only now does the slow viewer read, through a normal buffer: a 4 KiB
+    // window is refilled one delayed ACK at a time (40–200 ms), so the
+    // megabytes the server queued would take minutes.
+    socket2::SockRef::from(slow.get_ref())
+        .set_recv_buffer_size(1 << 20)
+        .unwrap();
     let (frames, _, total) = read_feed(slow).await;
     let poses = |frames: &[Frame]| {
         frames

@@ -21,6 +21,8 @@ pub struct Replay {
     pub fixes: Vec<(i64, NavSatFix)>,
     /// IMU messages used.
     pub imu_messages: u64,
+    /// The AUKF's fit of the wheel odometry's lag behind the gyro, s.
+    pub odometry_lag_s: Option<f64>,
 }
 
 /// Fuses the IMU and odometry of `reader` with one estimator; `on_update`
@@ -63,5 +65,6 @@ pub fn replay(
             MessageData::Transforms { .. } | MessageData::Other(_) => {}
         }
     }
+    out.odometry_lag_s = fuser.filter().and_then(|f| f.odometry_lag_s());
     Ok(out)
 }

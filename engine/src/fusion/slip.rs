@@ -6,8 +6,8 @@
 //! One sample cannot tell a slip from noise: a slip of 2σ passes a χ² gate
 //! on every sample while it drags the gyro-bias estimate along, since to the
 //! filter a constant yaw-rate offset looks like a bias. The mean of the last
-//! few normalised yaw-rate innovations can: a slip of 2σ held for five
-//! samples is a 4.5σ mean. The detector tests that mean (each innovation
+//! few normalised yaw-rate innovations can: a slip of 2σ held for eight
+//! samples is a 5.7σ mean. The detector tests that mean (each innovation
 //! clipped at the gate's bound, so one glitch cannot pass for a slip), and
 //! gives up after `max_seconds`: a disagreement that long is a real change
 //! (a bias step), which the filter must then learn rather than reject
@@ -151,8 +151,9 @@ impl SlipDetector {
     /// let mut d = SlipDetector::new(&SlipConfig::default(), 2.6).unwrap();
     /// let noise = [0.3, -1.1, 0.8, -0.2, 1.4, -0.9];
     /// assert!(noise.iter().all(|&e| !d.observe(e, 1.0, 0.04)));
-    /// // A 2σ offset held for five samples is flagged.
-    /// let flags: Vec<bool> = (0..5).map(|_| d.observe(2.0, 1.0, 0.04)).collect();
+    /// // A 2σ offset held for the eight samples of the default window is
+    /// // flagged.
+    /// let flags: Vec<bool> = (0..8).map(|_| d.observe(2.0, 1.0, 0.04)).collect();
     /// assert_eq!(flags.last(), Some(&true));
     /// ```
     pub fn observe(&mut self, innovation: f64, std: f64, dt: f64) -> bool {

@@ -319,6 +319,12 @@ impl Ukf {
         &self.p
     }
 
+    /// How far the wheel odometry's yaw rate lags the gyro's, s, as the
+    /// slip detector has fitted it (`None` without a detector).
+    pub fn odometry_lag_s(&self) -> Option<f64> {
+        self.slip.as_ref().map(SlipDetector::lag_s)
+    }
+
     /// Sets the pose part of the state (and forgets propagated sigma points).
     pub fn set_pose(&mut self, x: f64, y: f64, theta: f64) {
         self.x[0] = x;

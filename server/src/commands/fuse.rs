@@ -84,6 +84,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         last.translation.y,
         last.rotation.angle().to_degrees()
     );
+    if let Some(lag) = result.odometry_lag_s.filter(|_| result.imu_messages > 0) {
+        println!("the wheels' yaw rate fits the gyro's best {lag:.2} s late");
+    }
     Ok(())
 }
 
@@ -150,11 +153,15 @@ fn csv_row(out: &mut String, t: i64, d: &UpdateDiagnostics) {
 fn gps_table(args: &Args, config: &SlamConfig) -> anyhow::Result<()> {
     let mut rows: Vec<(&str, Trajectory)> = Vec::new();
     let mut reference = Trajectory::new();
+    let mut lag = None;
     for kind in FilterKind::ALL {
         let r = run_one(&args.log, kind, config, None)?;
         if rows.is_empty() {
             reference = gps::local_track(&r.fixes);
             rows.push(("wheel odometry", r.raw_odometry));
+        }
+        if r.imu_messages > 0 {
+            lag = lag.or(r.odometry_lag_s);
         }
         rows.push((kind.name(), r.trajectory));
     }
@@ -187,7 +194,10 @@ fn gps_table(args: &Args, config: &SlamConfig) -> anyhow::Result<()> {
         }
     }
     if args.json {
+        json.insert("aukf_odometry_lag_s".into(), serde_json::to_value(lag)?);
         println!("{}", serde_json::to_string_pretty(&json)?);
+    } else if let Some(lag) = lag {
+        println!("aukf: the wheels' yaw rate fits the gyro's best {lag:.2} s late");
     }
     Ok(())
 }
