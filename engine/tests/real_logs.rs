@@ -47,6 +47,71 @@ fn intel_and_mit_csail_counts() {
     );
 }
 
+/// Odometry poses (ODOM lines and those FLASER lines carry) in the order
+/// of the given stamp, and how often the robot would have moved faster than
+/// 2 m/s between two of them (intel's robot does under 1 m/s).
+fn impossible_steps(poses: &mut [(i64, f64, f64)]) -> usize {
+    poses.sort_by_key(|p| p.0);
+    poses
+        .windows(2)
+        .filter(|w| {
+            let dt = (w[1].0 - w[0].0) as f64 * 1e-9;
+            let d = (w[1].1 - w[0].1).hypot(w[1].2 - w[0].2);
+            d > 0.05 && d > 2.0 * dt
+        })
+        .count()
+}
+
+/// Stamps repaired, and the odometry's impossible steps in the order of
+/// the repaired and of the printed stamps.
+fn stamp_repairs(rel: &str) -> (usize, usize, usize, usize) {
+    let messages = read_all(open(rel).as_mut());
+    let mut repaired = 0;
+    let (mut by_time, mut by_print) = (Vec::new(), Vec::new());
+    for m in &messages {
+        let pose = match &m.data {
+            logs::MessageData::Odometry(o) => (o.position.x, o.position.y),
+            logs::MessageData::Scan(s) => match s.odom_pose {
+                Some(p) => (p.x, p.y),
+                None => continue,
+            },
+            _ => continue,
+        };
+        repaired += usize::from(m.logged_time_ns.is_some());
+        by_time.push((m.time_ns, pose.0, pose.1));
+        by_print.push((m.logged_ns(), pose.0, pose.1));
+    }
+    let (after, before) = (
+        impossible_steps(&mut by_time),
+        impossible_steps(&mut by_print),
+    );
+    println!(
+        "{rel}: {repaired} of {} stamps repaired; impossible steps {before} → {after}",
+        by_time.len()
+    );
+    (repaired, by_time.len(), before, after)
+}
+
+#[test]
+fn damaged_carmen_stamps_are_repaired_and_keep_their_printed_key() {
+    // intel: a tenth of the stamps have under 100 000 µs (none is printed
+    // with its leading zero), and most of those printed out of order.
+    let (repaired, stamps, before, after) = stamp_repairs("intel/intel.clf.gz");
+    assert!(
+        repaired * 100 > stamps * 7 && repaired * 10 < stamps,
+        "{repaired}"
+    );
+    // The odometry itself says the repaired order is the true one.
+    assert!(after * 20 < before, "{before} → {after}");
+    // aces' and mit-csail's stamps keep their zeros: nothing changes, though
+    // aces' ODOM and FLASER lines, stamped to the millisecond, are out of
+    // order among themselves by up to 0.1 s.
+    for log in ["aces/aces.clf.gz", "mit-csail/mit-csail.clf.gz"] {
+        let (repaired, _, before, after) = stamp_repairs(log);
+        assert_eq!((repaired, before), (0, after), "{log}");
+    }
+}
+
 #[test]
 fn ros1_and_ros2_demo_hold_the_same_scans() {
     let bag = read_all(open("ros1-ccny-laser-scan-matcher-demo/demo.bag").as_mut());

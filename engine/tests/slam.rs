@@ -68,7 +68,7 @@ fn aces_sample_meets_the_relation_bar_and_exports_a_map() {
     let result = run(&sample(), &SlamConfig::default()).unwrap();
     let text = std::fs::read_to_string(common::data("aces/aces.relations")).unwrap();
     let rels = read_relations(&text).unwrap();
-    let e = relation_errors(&result.trajectory, &rels);
+    let e = relation_errors(&result.logged(&result.trajectory), &rels);
     println!("{e:?}, {} loop closures", result.loop_closures);
     // The relations inside the first 300 s (measured: 289 relations,
     // 0.036 m and 0.67° mean). Cartographer on all of aces: 0.0375 m, 0.373°.
@@ -85,7 +85,7 @@ fn aces_sample_meets_the_relation_bar_and_exports_a_map() {
         let i = scans.binary_search_by_key(t, |s| s.0).unwrap();
         assert_eq!(scans[i].1, *p, "node at {t}");
     }
-    let e = relation_errors(scans, &rels);
+    let e = relation_errors(&result.logged(scans), &rels);
     println!("per scan: {e:?}");
     assert!(e.trans_abs_mean_m < 0.06, "{e:?}");
     assert!(e.rot_abs_mean_deg < 1.0, "{e:?}");
@@ -229,7 +229,7 @@ fn the_weighted_voxel_filter_matches_fewer_points_at_the_baselines_accuracy() {
     };
     let result = slam::run_log(logs::open(&bytes[..]).unwrap(), &config, &mut sink).unwrap();
     assert_eq!(weighted, scans);
-    let e = relation_errors(&result.trajectory, &rels);
+    let e = relation_errors(&result.logged(&result.trajectory), &rels);
     // The same bar as the baseline test above, with at most the target per scan.
     assert!(
         e.trans_abs_mean_m < 0.06 && e.rot_abs_mean_deg < 1.0,
@@ -284,7 +284,7 @@ fn mit_csail_through_a_frozen_odometry_u_turn_follows_the_reference() {
             logs::open(&bytes[..]).unwrap().as_mut(),
         )
         .unwrap();
-        let e = ate_rpe(&result.trajectory, &reference).unwrap();
+        let e = ate_rpe(&result.logged(&result.trajectory), &reference).unwrap();
         println!("{mode:?}: {e:?}");
         assert!(e.matched > 50, "{e:?}");
         assert!(e.ate_rmse_m < 0.5, "{mode:?}: {e:?}");

@@ -222,7 +222,7 @@ pub fn reference_from_corrected(
             by_ranges
                 .entry(ranges_key(&s.ranges))
                 .or_default()
-                .push(m.time_ns);
+                .push(m.logged_ns());
         }
     }
     let mut out = Vec::new();

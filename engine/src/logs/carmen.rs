@@ -14,6 +14,7 @@ use std::io::{BufRead, Read};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
+use super::carmen_stamps::{Stamp, StampRepair};
 use super::{LogError, LogFormat, LogReader, Message, MessageData, Result, StreamInfo, StreamKind};
 use crate::sensor::{LaserScan, Odometry, Pose2, Quaternion, Transform, Vector3};
 
@@ -88,9 +89,15 @@ pub(crate) struct CarmenReader<R> {
     range_max: Option<f32>,
     /// The last laser offset announced, so it is announced again only when it changes.
     laser_offset: Option<Pose2>,
+    /// A `tf_static` announcement, passed on before the message that caused it.
     queued: Option<Message>,
     /// Time of the last timed message, for PARAM lines that carry none.
     last_time_ns: i64,
+    /// What the time of the line just parsed is.
+    stamp: Stamp,
+    stamps: StampRepair,
+    /// A parse error, returned once the messages before it are passed on.
+    failed: Option<LogError>,
 }
 
 impl<R: BufRead + Send> CarmenReader<R> {
@@ -108,6 +115,9 @@ impl<R: BufRead + Send> CarmenReader<R> {
             laser_offset: None,
             queued: None,
             last_time_ns: 0,
+            stamp: Stamp::Other,
+            stamps: StampRepair::default(),
+            failed: None,
         }
     }
 
@@ -161,6 +171,7 @@ impl<R: BufRead + Send> CarmenReader<R> {
     }
 
     fn parse_fields(&mut self, line: &[u8]) -> Result<Option<Message>> {
+        self.stamp = Stamp::Borrowed;
         let text = std::str::from_utf8(line).map_err(|_| self.err("not text (invalid UTF-8)"))?;
         let fields: Vec<&str> = text.split_ascii_whitespace().collect();
         let Some(&name) = fields.first() else {
@@ -181,16 +192,23 @@ impl<R: BufRead + Send> CarmenReader<R> {
         if !matches!(name, "ODOM" | "FLASER" | "RLASER" | "ROBOTLASER1") {
             // Not decoded: counted with whatever time it carries (NEFF lines
             // of GMapping's corrected logs carry none).
-            let time_ns = fields
+            let own = fields
                 .len()
                 .checked_sub(3)
                 .filter(|&i| i > 0)
-                .and_then(|i| parse_time_ns(fields[i]))
-                .unwrap_or(self.last_time_ns);
+                .and_then(|i| Some((parse_time_ns(fields[i])?, Stamp::of(fields[i]))));
+            let time_ns = match own {
+                Some((t, stamp)) => {
+                    self.stamp = stamp;
+                    t
+                }
+                None => self.last_time_ns,
+            };
             let stream = self.stream(name, StreamKind::Other);
             return Ok(Some(Message {
                 stream,
                 time_ns,
+                logged_time_ns: None,
                 data: MessageData::Other(line.len()),
             }));
         }
@@ -198,8 +216,10 @@ impl<R: BufRead + Send> CarmenReader<R> {
         if fields.len() < 4 {
             return Err(self.err(format!("{name} has only {} fields", fields.len())));
         }
-        let time_ns = parse_time_ns(fields[fields.len() - 3])
-            .ok_or_else(|| self.err(format!("bad ipc_timestamp '{}'", fields[fields.len() - 3])))?;
+        let stamp = fields[fields.len() - 3];
+        let time_ns =
+            parse_time_ns(stamp).ok_or_else(|| self.err(format!("bad ipc_timestamp '{stamp}'")))?;
+        self.stamp = Stamp::of(stamp);
         let body = &fields[1..fields.len() - 3];
         let (stream, data) = match name {
             "ODOM" => (self.stream(name, StreamKind::Odometry), self.odom(body)?),
@@ -221,6 +241,7 @@ impl<R: BufRead + Send> CarmenReader<R> {
         Ok(Some(Message {
             stream,
             time_ns,
+            logged_time_ns: None,
             data,
         }))
     }
@@ -391,9 +412,12 @@ impl<R: BufRead + Send> CarmenReader<R> {
             return Err(self.err("PARAM needs a name and a value"));
         };
         let time_ns = match fields.len() {
-            6.. => parse_time_ns(fields[3]).ok_or_else(|| {
-                self.err(format!("bad PARAM ipc_timestamp '{}'", truncate(fields[3])))
-            })?,
+            6.. => {
+                self.stamp = Stamp::of(fields[3]);
+                parse_time_ns(fields[3]).ok_or_else(|| {
+                    self.err(format!("bad PARAM ipc_timestamp '{}'", truncate(fields[3])))
+                })?
+            }
             _ => self.last_time_ns,
         };
         let number = || value.parse::<f64>().ok().filter(|v| v.is_finite());
@@ -421,6 +445,7 @@ impl<R: BufRead + Send> CarmenReader<R> {
         Ok(Some(Message {
             stream,
             time_ns,
+            logged_time_ns: None,
             data: MessageData::Other(size),
         }))
     }
@@ -451,6 +476,7 @@ impl<R: BufRead + Send> CarmenReader<R> {
         self.queued = Some(Message {
             stream,
             time_ns,
+            logged_time_ns: None,
             data: MessageData::Transforms {
                 is_static: true,
                 transforms: vec![transform],
@@ -520,17 +546,34 @@ impl<R: BufRead + Send> LogReader for CarmenReader<R> {
 
     fn next_message(&mut self) -> Result<Option<Message>> {
         loop {
-            if let Some(m) = self.queued.take() {
+            if let Some(m) = self.stamps.pop() {
                 return Ok(Some(m));
             }
-            if !self.read_line()? {
-                return Ok(None);
+            if let Some(e) = self.failed.take() {
+                return Err(e);
             }
-            if let Some(msg) = self.parse_line()? {
-                // A tf_static announcement precedes the message that caused it.
-                if let Some(tf) = self.queued.replace(msg) {
-                    return Ok(Some(tf));
+            let parsed = match self.read_line() {
+                Ok(true) => self.parse_line(),
+                Ok(false) => {
+                    self.stamps.finish();
+                    return Ok(self.stamps.pop());
                 }
+                Err(e) => Err(e),
+            };
+            match parsed {
+                Ok(Some(msg)) => {
+                    if let Some(tf) = self.queued.take() {
+                        self.stamps.push(tf, Stamp::Borrowed);
+                    }
+                    self.stamps.push(msg, self.stamp);
+                }
+                Ok(None) => {}
+                // What was held back before the bad line goes first.
+                Err(e) if self.stamps.holds() => {
+                    self.stamps.finish();
+                    self.failed = Some(e);
+                }
+                Err(e) => return Err(e),
             }
         }
     }
@@ -553,6 +596,37 @@ mod tests {
             out.push(m);
         }
         Ok(out)
+    }
+
+    #[test]
+    fn a_damaged_stamp_is_repaired_and_a_bad_line_comes_after_what_was_held() {
+        // 858.404130 lost its leading zero (858.040413), which the next
+        // stamp shows; 858.120000 could have too, and is held until the
+        // next line, which is bad: it must not take the held one along.
+        let odom = |t: &str| format!("ODOM 0 0 0 0 0 0 {t} host 0\n");
+        let log = ["857.995012", "858.404130", "858.101002", "858.120000"]
+            .map(odom)
+            .concat()
+            + "ODOM x\n";
+        let mut r = logs::open(log.as_bytes()).unwrap();
+        let mut stamps = Vec::new();
+        let error = loop {
+            match r.next_message() {
+                Ok(Some(m)) => stamps.push((m.time_ns, m.logged_time_ns)),
+                Ok(None) => panic!("the bad line was not reported"),
+                Err(e) => break e,
+            }
+        };
+        assert_eq!(
+            stamps,
+            [
+                (857_995_012_000, None),
+                (858_040_413_000, Some(858_404_130_000)),
+                (858_101_002_000, None),
+                (858_120_000_000, None),
+            ]
+        );
+        assert!(error.to_string().contains("line 5"), "{error}");
     }
 
     #[test]

@@ -156,6 +156,7 @@ impl<I: Iterator<Item = std::io::Result<Vec<u8>>> + Send> LogReader for IngestRe
                     return Ok(Some(Message {
                         stream,
                         time_ns: if stamp > 0 { stamp } else { log_time },
+                        logged_time_ns: None,
                         data,
                     }));
                 }

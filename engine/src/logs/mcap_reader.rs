@@ -169,6 +169,7 @@ impl<R: Read> McapReader<R> {
         Ok(Message {
             stream,
             time_ns,
+            logged_time_ns: None,
             data: payload,
         })
     }

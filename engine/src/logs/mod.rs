@@ -13,6 +13,7 @@
 //! checked against a limit.
 
 mod carmen;
+mod carmen_stamps;
 mod error;
 pub mod ingest;
 mod mcap_reader;
@@ -126,8 +127,20 @@ pub struct Message {
     /// Measurement time in nanoseconds: the message header's stamp where
     /// there is one (CARMEN: the `ipc_timestamp`), else the log time.
     pub time_ns: i64,
+    /// The stamp as the log printed it, where the reader repaired a damaged
+    /// one (`time_ns` is then the repair): the key that `.relations` files
+    /// and corrected logs use for the message. `None`: it is `time_ns`.
+    pub logged_time_ns: Option<i64>,
     /// The payload.
     pub data: MessageData,
+}
+
+impl Message {
+    /// The stamp the log gives this message: [`Self::logged_time_ns`] or
+    /// else [`Self::time_ns`].
+    pub fn logged_ns(&self) -> i64 {
+        self.logged_time_ns.unwrap_or(self.time_ns)
+    }
 }
 
 /// A reader that yields a log's messages in file order as bytes arrive.

@@ -342,6 +342,7 @@ impl<R: BufRead + Send> Ros1BagReader<R> {
         Ok(Some(Message {
             stream,
             time_ns,
+            logged_time_ns: None,
             data: payload,
         }))
     }

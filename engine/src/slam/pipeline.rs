@@ -39,7 +39,7 @@ pub enum SlamError {
 /// The outcome of a run.
 #[derive(Debug, Clone)]
 pub struct RunResult {
-    /// Trajectory nodes: (scan time, optimised global pose).
+    /// Trajectory nodes, in order: (scan time, optimised global pose).
     pub trajectory: Vec<(i64, Rigid2)>,
     /// Every matched scan: (scan time, pose in the optimised map). A scan
     /// the motion filter kept out of the graph is placed by the correction
@@ -59,6 +59,9 @@ pub struct RunResult {
     pub log_duration_s: f64,
     /// Final optimisation's χ².
     pub final_chi2: f64,
+    /// Scan time → the stamp the log printed, where the reader repaired
+    /// it ([`Message::logged_time_ns`]).
+    pub logged_stamps: HashMap<i64, i64>,
 }
 
 impl RunResult {
@@ -72,14 +75,37 @@ impl RunResult {
         merge(&refs, &self.submap_poses, res)
     }
 
-    /// The trajectory in TUM format: `t x y z qx qy qz qw` per node.
+    /// `poses` (of [`Self::trajectory`] or [`Self::scan_trajectory`]) on
+    /// the log's printed stamps, in their order: what relation files and
+    /// reference trajectories key scans by.
+    ///
+    /// ```
+    /// # use mapwright_engine::{geometry::Rigid2, slam::RunResult};
+    /// # fn f(result: &RunResult) {
+    /// let scored = result.logged(&result.scan_trajectory);
+    /// assert_eq!(scored.len(), result.scan_trajectory.len());
+    /// # }
+    /// ```
+    pub fn logged(&self, poses: &[(i64, Rigid2)]) -> Vec<(i64, Rigid2)> {
+        let mut out = poses.to_vec();
+        if !self.logged_stamps.is_empty() {
+            for (t, _) in &mut out {
+                *t = self.logged_stamps.get(t).copied().unwrap_or(*t);
+            }
+            out.sort_by_key(|p| p.0);
+        }
+        out
+    }
+
+    /// The trajectory in TUM format: `t x y z qx qy qz qw` per node, `t` the
+    /// log's stamp ([`Self::logged`]).
     pub fn trajectory_tum(&self) -> String {
-        crate::eval::trajectory::write_tum(&self.trajectory)
+        crate::eval::trajectory::write_tum(&self.logged(&self.trajectory))
     }
 
     /// [`Self::scan_trajectory`] in TUM format, one line per scan.
     pub fn scan_trajectory_tum(&self) -> String {
-        crate::eval::trajectory::write_tum(&self.scan_trajectory)
+        crate::eval::trajectory::write_tum(&self.logged(&self.scan_trajectory))
     }
 }
 
@@ -104,6 +130,8 @@ pub struct Slam {
     scan_poses: Vec<(i64, usize, Option<Rigid2>)>,
     /// Local pose of the latest node.
     last_node_local: Rigid2,
+    /// Scan time → the stamp the log printed, where the reader repaired it.
+    logged_stamps: HashMap<i64, i64>,
 }
 
 impl Slam {
@@ -141,6 +169,7 @@ impl Slam {
             snapshot_every: None,
             scan_poses: Vec::new(),
             last_node_local: Rigid2::identity(),
+            logged_stamps: HashMap::new(),
         })
     }
 
@@ -176,6 +205,9 @@ impl Slam {
             MessageData::Scan(scan) => {
                 if let Some(p) = scan.odom_pose {
                     self.local.motion().add_odometry_pose(msg.time_ns, p);
+                }
+                if let Some(logged) = msg.logged_time_ns {
+                    self.logged_stamps.insert(msg.time_ns, logged);
                 }
                 self.scans += 1;
                 let extrinsic = self
@@ -318,6 +350,7 @@ impl Slam {
             skipped_scans: self.skipped,
             log_duration_s: (self.last_time_ns - self.first_time_ns.unwrap_or(0)) as f64 * 1e-9,
             final_chi2: graph.last_summary.chi2,
+            logged_stamps: self.logged_stamps,
         })
     }
 }

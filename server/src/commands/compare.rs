@@ -132,16 +132,17 @@ pub fn run_variants(
     for v in variants {
         eprintln!("{}: mapping {} …", v.name, log.display());
         let (result, run) = run_to_dir(log, &v.config(base), &out.join(v.name), true)?;
+        let scored = result.logged(&result.scan_trajectory);
         rows.push(Row {
             variant: v.name.into(),
             relations: truth
                 .relations
                 .as_ref()
-                .map(|r| eval::relation_errors(&result.scan_trajectory, r)),
+                .map(|r| eval::relation_errors(&scored, r)),
             reference: truth
                 .reference
                 .as_ref()
-                .and_then(|r| eval::ate_rpe(&result.scan_trajectory, r)),
+                .and_then(|r| eval::ate_rpe(&scored, r)),
             run,
         });
     }
