@@ -3,7 +3,9 @@
 //! names are counted as streams of their own and not decoded.
 //!
 //! Time is the `ipc_timestamp` (third field from the end), parsed exactly
-//! from its decimal text so it matches `.relations` files to the digit.
+//! from its decimal text so it matches `.relations` files to the digit;
+//! stamps that lost their leading zeros are repaired, the printed one kept
+//! as the message's key ([`super::carmen_stamps`]).
 //! Scans carry the odometry pose of their line in [`LaserScan::odom_pose`].
 //! The front-laser offset (`PARAM robot_frontlaser_offset`, or the laser and
 //! robot poses of `ROBOTLASER1`) becomes a static `base_link → laser`

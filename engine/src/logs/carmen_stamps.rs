@@ -4,16 +4,16 @@
 //! 3 655 of the 40 546 ODOM and FLASER stamps of the Freiburg intel log (a
 //! tenth of all stamps have under 100 000 µs).
 //!
-//! A stamp printed to six decimals is changed only where it breaks the log's
-//! time order and a reading with the lost zeros restored mends it, and only
-//! until a stamp shows the log keeps its zeros (a tenth of a clean log's
-//! stamps start their fraction with one; none of intel's does): a log in
-//! order, and aces and mit-csail, pass unchanged. The damage puts a stamp *ahead* of its neighbours,
-//! which only the next stamp shows; so a stamp that could be so damaged
-//! (its microseconds end in 0) waits for the next one that could not, whose
-//! time bounds it. The repaired message keeps its printed stamp in
-//! [`Message::logged_time_ns`]: `.relations` files and corrected logs key
-//! scans by it.
+//! A stamp printed to six decimals is changed only where it breaks the
+//! log's time order and a reading with the lost zeros restored mends it,
+//! and only until a stamp shows the log keeps its zeros (a tenth of a clean
+//! log's fractions start with one; none of intel's does): a log in order,
+//! and aces and mit-csail, pass unchanged. The damage puts a stamp *ahead*
+//! of its neighbours, which only the next stamp shows; so a stamp that
+//! could be so damaged (its microseconds end in 0) waits for the next one
+//! that could not, whose time bounds it. The repaired message keeps its
+//! printed stamp in [`Message::logged_time_ns`]: `.relations` files and
+//! corrected logs key scans by it.
 //!
 //! A damaged stamp after a gap of more than ~90 ms can be read both ways
 //! and in order; it stays as printed. The burst after intel's 3.5 s gap at
@@ -103,17 +103,20 @@ impl StampRepair {
     pub(crate) fn push(&mut self, mut msg: Message, stamp: Stamp) {
         let timed = stamp != Stamp::Borrowed;
         self.keeps_zeros |= stamp == Stamp::LeadingZero;
-        let held = stamp == Stamp::SixDecimals && ambiguous(msg.time_ns);
-        if !timed || (held && self.pending.len() < MAX_PENDING) {
-            if self.pending.is_empty() && !timed {
-                msg.time_ns = self.last_ns.unwrap_or(msg.time_ns);
-                self.ready.push_back(msg);
-            } else {
-                self.pending.push_back((msg, timed));
-            }
+        if !timed && self.pending.is_empty() {
+            msg.time_ns = self.last_ns.unwrap_or(msg.time_ns);
+            self.ready.push_back(msg);
             return;
         }
-        // This stamp cannot be damaged: it bounds the held ones.
+        let held = stamp == Stamp::SixDecimals
+            && ambiguous(msg.time_ns)
+            && self.pending.len() < MAX_PENDING;
+        if !timed || held {
+            self.pending.push_back((msg, timed));
+            return;
+        }
+        // Read as printed (it could not be damaged, or too many are held),
+        // this stamp bounds the held ones.
         let time = msg.time_ns;
         self.release(Some(time));
         self.set_time(&mut msg, time);

@@ -103,7 +103,8 @@ impl RunResult {
         crate::eval::trajectory::write_tum(&self.logged(&self.trajectory))
     }
 
-    /// [`Self::scan_trajectory`] in TUM format, one line per scan.
+    /// [`Self::scan_trajectory`] in TUM format, one line per scan, on the
+    /// log's stamps.
     pub fn scan_trajectory_tum(&self) -> String {
         crate::eval::trajectory::write_tum(&self.logged(&self.scan_trajectory))
     }
