@@ -15,7 +15,8 @@ use tokio_tungstenite::tungstenite::Message;
 
 /// A file by its path from this crate's directory.
 fn read_file(relative: &str) -> Vec<u8> {
-    std::fs::read(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(relative)).unwrap()
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(relative);
+    std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
 /// The bundled sample log.
