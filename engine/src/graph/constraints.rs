@@ -92,8 +92,9 @@ pub struct MatchableSubmap {
 impl MatchableSubmap {
     /// Precomputes the grid stack.
     pub fn new(submap: Arc<Submap>, cfg: &ConstraintBuilderConfig) -> Self {
+        let fast = &cfg.fast_correlative;
         let grids =
-            PrecomputedGrids::new(&submap.grid, cfg.fast_correlative.branch_and_bound_depth);
+            PrecomputedGrids::new(&submap.grid, fast.branch_and_bound_depth, fast.level_step);
         Self { submap, grids }
     }
 }

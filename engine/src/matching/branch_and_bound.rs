@@ -6,6 +6,12 @@
 //! cells above and to the right of it, so the score of a candidate offset at
 //! level `d` bounds the score of every offset in its block. Scores are mean
 //! probabilities in [0.1, 0.9], stored as bytes.
+//!
+//! The stack is most of a run's memory: each level is a little larger than
+//! the submap's grid, in bytes. With `level_step` n > 1 only every n-th
+//! level is kept (and the coarsest), and a candidate branches into 4ⁿ
+//! children on the next kept level instead of 4 on the next one; the bound
+//! holds from any coarser level, so the result is the same.
 
 use nalgebra::Point2;
 
@@ -23,6 +29,12 @@ pub struct BranchAndBoundConfig {
     pub angular_search_window_deg: f64,
     /// Levels of the grid stack (2⁽ᵈᵉᵖᵗʰ⁻¹⁾ cells at the coarsest).
     pub branch_and_bound_depth: u32,
+    /// Keep every n-th level of the stack (and the coarsest); 1 keeps all,
+    /// as Cartographer does. Memory against time: on aces, 2 (4 of 7
+    /// levels) took the run's peak RSS from 285 to 222 MiB, the same
+    /// trajectory, and 33 % longer (loop closure bounds the run's wall time
+    /// on two cores).
+    pub level_step: u32,
 }
 
 impl Default for BranchAndBoundConfig {
@@ -31,6 +43,7 @@ impl Default for BranchAndBoundConfig {
             linear_search_window: 7.0,
             angular_search_window_deg: 30.0,
             branch_and_bound_depth: 7,
+            level_step: 1,
         }
     }
 }
@@ -49,6 +62,8 @@ fn from_score(sum: u32, n: usize) -> f64 {
 /// One level: max-pooled bytes over an extended cell range.
 #[derive(Debug, Clone)]
 struct Level {
+    /// log₂ of the block width the level pools over.
+    shift: u32,
     /// Cell (x0, y0) of the first stored value (≤ 0: the level extends
     /// below and left of the grid by its block width − 1).
     x0: i32,
@@ -78,11 +93,15 @@ pub struct PrecomputedGrids {
 }
 
 impl PrecomputedGrids {
-    /// Builds `depth` levels from a grid.
-    pub fn new(grid: &ProbabilityGrid, depth: u32) -> Self {
+    /// Builds `depth` levels from a grid and keeps every `level_step`-th
+    /// one and the coarsest.
+    pub fn new(grid: &ProbabilityGrid, depth: u32, level_step: u32) -> Self {
         let limits = *grid.limits();
         let (w, h) = (limits.width, limits.height);
+        let (top, level_step) = (depth.max(1) - 1, level_step.max(1));
+        let keep = |d: u32| d % level_step == 0 || d == top;
         let mut base = Level {
+            shift: 0,
             x0: 0,
             y0: 0,
             width: w,
@@ -95,9 +114,11 @@ impl PrecomputedGrids {
             }
         }
         let mut levels = vec![base];
-        for d in 1..depth.max(1) {
+        // The level below the one being built, if it is not kept.
+        let mut dropped: Option<Level> = None;
+        for d in 1..=top {
             let half = 1 << (d - 1);
-            let prev = &levels[d as usize - 1];
+            let prev = dropped.as_ref().or(levels.last()).expect("level 0 is kept");
             // M_d(c) = max of M_{d−1} at c, c+(h,0), c+(0,h), c+(h,h).
             let (x0, y0) = (prev.x0 - half, prev.y0 - half);
             let (lw, lh) = (prev.width + half, prev.height + half);
@@ -113,13 +134,20 @@ impl PrecomputedGrids {
                     values[(y * lw + x) as usize] = v;
                 }
             }
-            levels.push(Level {
+            let level = Level {
+                shift: d,
                 x0,
                 y0,
                 width: lw,
                 height: lh,
                 values,
-            });
+            };
+            if keep(d) {
+                levels.push(level);
+                dropped = None;
+            } else {
+                dropped = Some(level);
+            }
         }
         Self { limits, levels }
     }
@@ -129,12 +157,23 @@ impl PrecomputedGrids {
         self.levels.iter().map(|l| l.values.len()).sum()
     }
 
+    /// Sum of the level's bytes under `cells` shifted by `offset`; cells
+    /// off the level score 0. The hot loop of loop closure: the level's
+    /// origin is folded into the offset once, and a negative coordinate
+    /// wraps to a large unsigned one, so one compare per axis bounds it.
     fn score(&self, depth: usize, cells: &[CellIndex], offset: (i32, i32)) -> u32 {
         let level = &self.levels[depth];
-        cells
-            .iter()
-            .map(|&(x, y)| u32::from(level.get((x + offset.0, y + offset.1))))
-            .sum()
+        let (dx, dy) = (offset.0 - level.x0, offset.1 - level.y0);
+        let (w, h) = (level.width as u32, level.height as u32);
+        let values = level.values.as_slice();
+        let mut sum = 0;
+        for &(x, y) in cells {
+            let (cx, cy) = ((x + dx) as u32, (y + dy) as u32);
+            if cx < w && cy < h {
+                sum += u32::from(values[(cy * w + cx) as usize]);
+            }
+        }
+        sum
     }
 }
 
@@ -185,7 +224,7 @@ pub fn search(
         })
         .collect();
     let top = grids.levels.len() - 1;
-    let width = 1i32 << top;
+    let width = 1i32 << grids.levels[top].shift;
     let mut roots = Vec::new();
     for (angle, (_, cells)) in scans.iter().enumerate() {
         let mut ox = -bound;
@@ -233,7 +272,7 @@ fn branch(
 ) -> Option<Candidate> {
     // Highest score first; ties broken by angle and offset so that the
     // result does not depend on the sort's stability.
-    candidates.sort_by(|a, b| {
+    candidates.sort_unstable_by(|a, b| {
         b.score
             .cmp(&a.score)
             .then(a.angle.cmp(&b.angle))
@@ -244,23 +283,27 @@ fn branch(
     }
     let mut best: Option<Candidate> = None;
     let mut floor = floor;
-    let half = 1i32 << (depth - 1);
+    // The children tile the candidate's block with the next kept level's.
+    let (coarse, fine) = (grids.levels[depth].shift, grids.levels[depth - 1].shift);
+    let (step, per_axis) = (1i32 << fine, 1i32 << (coarse - fine));
     for c in candidates {
         if c.score <= floor {
             break;
         }
-        let mut children = Vec::with_capacity(4);
-        for (dx, dy) in [(0, 0), (half, 0), (0, half), (half, half)] {
-            let offset = (c.offset.0 + dx, c.offset.1 + dy);
-            if offset.0 > bound || offset.1 > bound {
-                continue;
+        let mut children = Vec::with_capacity((per_axis * per_axis) as usize);
+        for i in 0..per_axis {
+            for j in 0..per_axis {
+                let offset = (c.offset.0 + i * step, c.offset.1 + j * step);
+                if offset.0 > bound || offset.1 > bound {
+                    continue;
+                }
+                let score = grids.score(depth - 1, &scans[c.angle].1, offset);
+                children.push(Candidate {
+                    angle: c.angle,
+                    offset,
+                    score,
+                });
             }
-            let score = grids.score(depth - 1, &scans[c.angle].1, offset);
-            children.push(Candidate {
-                angle: c.angle,
-                offset,
-                score,
-            });
         }
         if let Some(found) = branch(grids, scans, children, depth - 1, bound, floor) {
             floor = found.score;
@@ -319,13 +362,14 @@ mod tests {
         #![proptest_config(ProptestConfig::with_cases(24))]
         #[test]
         fn branch_and_bound_finds_the_exhaustive_optimum(
-            x in -0.3..0.3f64, y in -0.3..0.3f64, t in -0.15..0.15f64, depth in 1u32..5,
+            x in -0.3..0.3f64, y in -0.3..0.3f64, t in -0.15..0.15f64, depth in 1u32..6,
+            level_step in 1u32..4,
         ) {
             let grid = room_grid();
-            let grids = PrecomputedGrids::new(&grid, depth);
+            let grids = PrecomputedGrids::new(&grid, depth, level_step);
             let truth = rigid(x, y, t);
             let pts: Vec<Point2<f64>> = room_points().iter().step_by(3).map(|p| truth.inverse() * p).collect();
-            let cfg = BranchAndBoundConfig { linear_search_window: 0.4, angular_search_window_deg: 10.0, branch_and_bound_depth: depth };
+            let cfg = BranchAndBoundConfig { linear_search_window: 0.4, angular_search_window_deg: 10.0, branch_and_bound_depth: depth, level_step };
             let start = rigid(0.0, 0.0, 0.0);
             let exhaustive = exhaustive_search(&grids, &start, &pts, &cfg);
             let bnb = search(&grids, &start, &pts, 0.0, &cfg).expect("a match above 0");
@@ -336,7 +380,7 @@ mod tests {
     #[test]
     fn min_score_rejects() {
         let grid = room_grid();
-        let grids = PrecomputedGrids::new(&grid, 4);
+        let grids = PrecomputedGrids::new(&grid, 4, 2);
         let pts: Vec<Point2<f64>> = room_points()
             .iter()
             .map(|p| Point2::new(p.x + 30.0, p.y))
@@ -345,6 +389,7 @@ mod tests {
             linear_search_window: 0.5,
             angular_search_window_deg: 5.0,
             branch_and_bound_depth: 4,
+            level_step: 2,
         };
         assert!(search(&grids, &rigid(0.0, 0.0, 0.0), &pts, 0.55, &cfg).is_none());
     }

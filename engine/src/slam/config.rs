@@ -249,13 +249,18 @@ impl SlamConfig {
                 "hit_probability must be in [0.5, 1) and miss_probability in (0, 0.5]".into(),
             );
         }
-        let depth = self
-            .pose_graph
-            .constraint_builder
-            .fast_correlative
-            .branch_and_bound_depth;
-        if !(1..=12).contains(&depth) {
-            return Err(format!("branch_and_bound_depth must be 1..=12, is {depth}"));
+        let fast = &self.pose_graph.constraint_builder.fast_correlative;
+        if !(1..=12).contains(&fast.branch_and_bound_depth) {
+            return Err(format!(
+                "branch_and_bound_depth must be 1..=12, is {}",
+                fast.branch_and_bound_depth
+            ));
+        }
+        if !(1..=fast.branch_and_bound_depth).contains(&fast.level_step) {
+            return Err(format!(
+                "level_step must be 1..=branch_and_bound_depth, is {}",
+                fast.level_step
+            ));
         }
         l.weighted_voxel_filter
             .validate()

@@ -260,7 +260,7 @@ pub fn table(rows: &[Row]) -> String {
     }
     let _ = writeln!(
         out,
-        "Scored on every scan's pose (scans.tum), not only the graph's nodes. trans / rot: mean absolute relation error; RMS: root mean square; Δ: change from the first row; step: the worst step between consecutive poses, off the reference's; points: matched per scan; peak MiB: the process's peak RSS so far (the variants run in one process)."
+        "Scored on every scan's pose (scans.tum), not only the graph's nodes. trans / rot: mean absolute relation error; RMS: root mean square; Δ: change from the first row; step: the worst step between consecutive poses, off the reference's; points: matched per scan; peak MiB: the process's peak RSS during that run (the variants run in one process; memory its allocator kept from earlier runs counts too)."
     );
     out
 }

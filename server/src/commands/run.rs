@@ -64,7 +64,10 @@ pub struct Summary {
     pub wall_s: f64,
     /// Log duration / wall time.
     pub realtime_factor: f64,
-    /// Peak resident memory of the process, MiB.
+    /// Peak resident memory of the process, MiB: since this run started
+    /// when it ran from the command line (`run`, `compare`, `bench`), so
+    /// each of a bench's runs has its own; since the process started in
+    /// the server.
     pub peak_rss_mib: f64,
     /// Map size in cells and its occupied / free / unknown fractions.
     pub map_cells: (usize, usize),
@@ -126,6 +129,13 @@ pub fn peak_rss_mib() -> f64 {
         .map_or(0.0, |kb| kb / 1024.0)
 }
 
+/// Restarts the peak [`peak_rss_mib`] reports from the current resident
+/// size (Linux ≥ 4.0: `5` written to `/proc/self/clear_refs`; a no-op
+/// elsewhere). Memory the allocator kept from earlier runs still counts.
+pub fn reset_peak_rss() {
+    let _ = std::fs::write("/proc/self/clear_refs", "5");
+}
+
 /// Runs SLAM on `args.log` and writes the results to the output directory.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let config = load_config(&args)?;
@@ -161,6 +171,7 @@ pub fn run_to_dir(
     out: &Path,
     quiet: bool,
 ) -> anyhow::Result<(slam::RunResult, Summary)> {
+    reset_peak_rss();
     let reader = super::open_log(log)?;
     let total = std::fs::metadata(log).map(|m| m.len()).unwrap_or(0);
     let bar = if quiet {
@@ -265,4 +276,33 @@ pub fn map_log(
         super::write_atomic(&out.join(name), &bytes)?;
     }
     Ok((result, summary))
+}
+
+#[cfg(all(test, target_os = "linux"))]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_peak_restarts_from_the_current_size() {
+        // 64 MiB touched page by page, then returned (an allocation this
+        // large is its own mapping, which `free` unmaps).
+        let mut block = vec![0u8; 64 << 20];
+        for i in (0..block.len()).step_by(4096) {
+            block[i] = 1;
+        }
+        let with_block = peak_rss_mib();
+        drop(std::hint::black_box(block));
+        // (Within 1 MiB: the kernel counts RSS per thread in batches.)
+        let kept = peak_rss_mib();
+        assert!(
+            kept >= with_block - 1.0,
+            "the peak outlives the block: {kept:.0} MiB, {with_block:.0} MiB with it"
+        );
+        reset_peak_rss();
+        let after = peak_rss_mib();
+        assert!(
+            after < with_block - 32.0,
+            "peak {after:.0} MiB after the reset, {with_block:.0} MiB with the block"
+        );
+    }
 }
