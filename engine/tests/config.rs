@@ -13,4 +13,12 @@ fn assets_default_config_is_the_built_in_default() {
         SlamConfig::default(),
         "regenerate with: mapwright run LOG --out DIR && cp DIR/config.toml (keep the header)"
     );
+    // Field for field: a field the file leaves out would parse to its
+    // default too, and the file would no longer list every field.
+    let file: toml::Table = text.parse().unwrap();
+    let built_in: toml::Table = toml::to_string(&SlamConfig::default())
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert_eq!(file, built_in, "the file lists every field, and no other");
 }
