@@ -23,7 +23,7 @@ for value in "$@"; do
   printf '[%s]\n%s = %s\n' "$section" "$key" "$value" > "$out/$value.toml"
   echo "$key = $value …" >&2
   ./target/release/mapwright bench --only "$dataset" --config "$out/$value.toml" \
-    --out "$out/$value" --json 2>/dev/null > "$out/$value.json"
+    --out "$out/$value" --json > "$out/$value.json"
 done
 python3 - "$out" "$key" "$@" <<'EOF'
 import json, statistics, sys
