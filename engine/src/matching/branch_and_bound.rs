@@ -74,13 +74,15 @@ struct Level {
 }
 
 impl Level {
+    /// The value at cell `c`, 0 off the level (a negative coordinate
+    /// wraps to a large unsigned one: one compare per axis).
     #[inline]
     fn get(&self, c: CellIndex) -> u8 {
-        let (x, y) = (c.0 - self.x0, c.1 - self.y0);
-        if x < 0 || y < 0 || x >= self.width || y >= self.height {
-            0
+        let (x, y) = ((c.0 - self.x0) as u32, (c.1 - self.y0) as u32);
+        if x < self.width as u32 && y < self.height as u32 {
+            self.values[(y * self.width as u32 + x) as usize]
         } else {
-            self.values[(y * self.width + x) as usize]
+            0
         }
     }
 }
@@ -157,23 +159,13 @@ impl PrecomputedGrids {
         self.levels.iter().map(|l| l.values.len()).sum()
     }
 
-    /// Sum of the level's bytes under `cells` shifted by `offset`; cells
-    /// off the level score 0. The hot loop of loop closure: the level's
-    /// origin is folded into the offset once, and a negative coordinate
-    /// wraps to a large unsigned one, so one compare per axis bounds it.
+    /// Sum of the level's bytes under `cells` shifted by `offset`.
     fn score(&self, depth: usize, cells: &[CellIndex], offset: (i32, i32)) -> u32 {
         let level = &self.levels[depth];
-        let (dx, dy) = (offset.0 - level.x0, offset.1 - level.y0);
-        let (w, h) = (level.width as u32, level.height as u32);
-        let values = level.values.as_slice();
-        let mut sum = 0;
-        for &(x, y) in cells {
-            let (cx, cy) = ((x + dx) as u32, (y + dy) as u32);
-            if cx < w && cy < h {
-                sum += u32::from(values[(cy * w + cx) as usize]);
-            }
-        }
-        sum
+        cells
+            .iter()
+            .map(|&(x, y)| u32::from(level.get((x + offset.0, y + offset.1))))
+            .sum()
     }
 }
 
