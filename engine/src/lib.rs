@@ -10,7 +10,9 @@
 //!   and global SLAM;
 //! - [`fusion`] — motion models: Cartographer's extrapolator and the
 //!   (adaptive) unscented Kalman filter of IMU and wheel odometry;
-//! - [`sim`] — the fusion simulator; [`eval`] — relation, ATE and RPE metrics.
+//! - [`sim`] — the fusion simulator; [`eval`] — relation, ATE and RPE metrics;
+//! - [`parallel`] — an order-preserving parallel map, so threads never change
+//!   a result.
 //!
 //! Data flows one way: log bytes → [`logs::open`] → time-ordered
 //! [`logs::Message`]s → the SLAM pipeline.
@@ -22,6 +24,7 @@ pub mod graph;
 pub mod grid;
 pub mod logs;
 pub mod matching;
+pub mod parallel;
 pub mod sensor;
 pub mod sim;
 pub mod slam;

@@ -108,12 +108,19 @@ fn aces_sample_meets_the_relation_bar_and_exports_a_map() {
 }
 
 #[test]
-fn two_runs_give_identical_trajectories() {
-    let bytes = sample_excerpt(60.0);
-    let a = run(&bytes, &SlamConfig::default()).unwrap();
-    let b = run(&bytes, &SlamConfig::default()).unwrap();
+fn two_runs_give_identical_trajectories_whatever_the_search_threads() {
+    let bytes = sample_excerpt(120.0);
+    let with_threads = |threads| {
+        let mut config = SlamConfig::default();
+        config.pose_graph.constraint_builder.threads = threads;
+        run(&bytes, &config).unwrap()
+    };
+    let (a, b, serial) = (with_threads(3), with_threads(3), with_threads(1));
     assert!(a.trajectory.len() > 50);
+    assert!(a.loop_closures > 0, "the searches ran");
     assert_eq!(a.trajectory_tum(), b.trajectory_tum());
+    assert_eq!(a.loop_closures, serial.loop_closures);
+    assert_eq!(a.trajectory_tum(), serial.trajectory_tum());
 }
 
 #[test]

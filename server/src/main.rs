@@ -1,5 +1,6 @@
 //! `mapwright`: inspect, convert and map robot logs from the command line.
 
+mod allocator;
 mod commands;
 mod serve;
 
@@ -40,6 +41,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    allocator::hold_mmap_threshold();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_env("MAPWRIGHT_LOG")

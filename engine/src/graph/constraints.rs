@@ -29,6 +29,11 @@ pub struct ConstraintBuilderConfig {
     pub loop_closure_translation_weight: f64,
     /// Weight of loop-closure rotation.
     pub loop_closure_rotation_weight: f64,
+    /// Threads for the searches (0: one per core). Cartographer runs them
+    /// on a pool of its own; here they share the pose-graph worker's
+    /// batches: the searches for a new node, or for all nodes against a
+    /// newly finished submap. The result does not depend on it.
+    pub threads: usize,
 }
 
 impl Default for ConstraintBuilderConfig {
@@ -46,6 +51,7 @@ impl Default for ConstraintBuilderConfig {
             },
             loop_closure_translation_weight: 1.1e4,
             loop_closure_rotation_weight: 1e5,
+            threads: 0,
         }
     }
 }

@@ -17,6 +17,7 @@ use super::constraints::{ConstraintBuilderConfig, FixedRatioSampler, MatchableSu
 use super::optimizer::{OptimizeSummary, OptimizerConfig, PoseConstraint, optimize};
 use crate::geometry::{Rigid2, rigid, xyt};
 use crate::grid::submaps::Submap;
+use crate::parallel;
 
 /// Pose graph parameters (Cartographer's `pose_graph` defaults).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -166,6 +167,15 @@ pub struct PoseGraph {
     pub last_summary: OptimizeSummary,
 }
 
+/// A node–submap pair to search for a loop closure.
+#[derive(Debug)]
+struct Search {
+    nid: usize,
+    sid: usize,
+    /// The node's pose in the submap's frame, as the graph has it now.
+    submap_from_node: Rigid2,
+}
+
 /// What a call changed, for events.
 #[derive(Debug, Default)]
 pub struct GraphUpdate {
@@ -265,11 +275,10 @@ impl PoseGraph {
             global,
             points: input.points,
         });
-        for sid in 0..self.submaps.len() {
-            if let Some(c) = self.try_loop_closure(id, sid) {
-                update.loop_closures.push(c);
-            }
-        }
+        let searches: Vec<Search> = (0..self.submaps.len())
+            .filter_map(|sid| self.sample_search(id, sid))
+            .collect();
+        update.loop_closures = self.search_loop_closures(&searches);
         self.nodes_since_optimization += 1;
         if self.cfg.optimize_every_n_nodes > 0
             && self.nodes_since_optimization >= self.cfg.optimize_every_n_nodes
@@ -289,41 +298,62 @@ impl PoseGraph {
         }
         self.submaps[sid].matchable =
             Some(MatchableSubmap::new(submap, &self.cfg.constraint_builder));
-        for nid in 0..self.nodes.len() {
-            if let Some(c) = self.try_loop_closure(nid, sid) {
-                update.loop_closures.push(c);
-            }
-        }
+        let searches: Vec<Search> = (0..self.nodes.len())
+            .filter_map(|nid| self.sample_search(nid, sid))
+            .collect();
+        update.loop_closures = self.search_loop_closures(&searches);
         update
     }
 
-    fn try_loop_closure(&mut self, nid: usize, sid: usize) -> Option<(usize, usize, f64)> {
+    /// Whether to search node `nid` in submap `sid`: it must be finished,
+    /// not hold the node, be near it, and be sampled. Called in a fixed
+    /// order, since each call may advance the submap's sampler.
+    fn sample_search(&mut self, nid: usize, sid: usize) -> Option<Search> {
         let cb = &self.cfg.constraint_builder;
         let s = &mut self.submaps[sid];
-        let matchable = s.matchable.as_ref()?;
-        if s.nodes.contains(&nid) {
+        if s.matchable.is_none() || s.nodes.contains(&nid) {
             return None;
         }
-        let node = &self.nodes[nid];
-        let submap_from_node = s.global.inverse() * node.global;
+        let submap_from_node = s.global.inverse() * self.nodes[nid].global;
         if submap_from_node.translation.vector.norm() > cb.max_constraint_distance
             || !s.sampler.pulse()
         {
             return None;
         }
-        let found = match_node(matchable, &submap_from_node, &node.points, cb)?;
-        self.constraints.push(GraphConstraint {
-            kind: ConstraintKind::LoopClosure,
-            a: Var::Submap(sid),
-            b: Var::Node(nid),
-            relative: found.relative,
-            information: diag(
-                cb.loop_closure_translation_weight,
-                cb.loop_closure_rotation_weight,
-            ),
-            score: found.score,
+        Some(Search {
+            nid,
+            sid,
+            submap_from_node,
+        })
+    }
+
+    /// Runs the searches on the constraint builder's threads and adds a
+    /// constraint for each match, in the searches' order: the graph is the
+    /// same for any thread count.
+    fn search_loop_closures(&mut self, searches: &[Search]) -> Vec<(usize, usize, f64)> {
+        let cb = &self.cfg.constraint_builder;
+        let (nodes, submaps) = (&self.nodes, &self.submaps);
+        let found = parallel::map_in_order(searches, cb.threads, |q| {
+            let matchable = submaps[q.sid].matchable.as_ref()?;
+            match_node(matchable, &q.submap_from_node, &nodes[q.nid].points, cb)
         });
-        Some((nid, sid, found.score))
+        let mut closures = Vec::new();
+        for (q, found) in searches.iter().zip(found) {
+            let Some(found) = found else { continue };
+            self.constraints.push(GraphConstraint {
+                kind: ConstraintKind::LoopClosure,
+                a: Var::Submap(q.sid),
+                b: Var::Node(q.nid),
+                relative: found.relative,
+                information: diag(
+                    cb.loop_closure_translation_weight,
+                    cb.loop_closure_rotation_weight,
+                ),
+                score: found.score,
+            });
+            closures.push((q.nid, q.sid, found.score));
+        }
+        closures
     }
 
     /// Runs sparse pose adjustment over all submaps and nodes; the first

@@ -7,6 +7,7 @@ use std::time::Instant;
 
 use mapwright_engine::fusion::fuser::FilterKind;
 use mapwright_engine::fusion::ukf::{Ukf, UkfConfig};
+use mapwright_engine::parallel;
 use mapwright_engine::sim::{self, RunErrors, Scenario};
 use serde_json::json;
 
@@ -79,25 +80,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
 /// Runs the seeds on all cores; results in seed order.
 fn run_seeds(scenario: Scenario, seeds: u64, config: &UkfConfig) -> Vec<[RunErrors; 3]> {
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()) as u64;
-    let mut results: Vec<(u64, [RunErrors; 3])> = std::thread::scope(|s| {
-        let handles: Vec<_> = (0..threads)
-            .map(|k| {
-                s.spawn(move || {
-                    (k..seeds)
-                        .step_by(threads as usize)
-                        .map(|seed| (seed, sim::run(scenario, seed, config)))
-                        .collect::<Vec<_>>()
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().unwrap_or_default())
-            .collect()
-    });
-    results.sort_by_key(|(seed, _)| *seed);
-    results.into_iter().map(|(_, r)| r).collect()
+    let seeds: Vec<u64> = (0..seeds).collect();
+    parallel::map_in_order(&seeds, 0, |&seed| sim::run(scenario, seed, config))
 }
 
 fn print_table(scenario: Scenario, seeds: u64, runs: &[[RunErrors; 3]]) {
