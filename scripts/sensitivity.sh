@@ -7,7 +7,7 @@
 #   scripts/sensitivity.sh mit-csail local.least_squares translation_weight 2.8 2.9 3.0 3.1 3.2
 #
 # Release build; each value costs one `bench --only DATASET` (mit-csail:
-# about 2 min for its four variants, aces 4 min, intel 40 min).
+# about 1 min for its four variants, aces 2 min, intel 18 min at c7eef73).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if [ $# -lt 4 ]; then

@@ -71,9 +71,48 @@ try {
         g.blitFramebuffer(0, 0, w, h, 0, h, w, 0, g.COLOR_BUFFER_BIT, g.NEAREST);
         g.bindFramebuffer(g.FRAMEBUFFER, null);
       });
-      return { cleared, blitted };
+      // wgpu's other present path, for an sRGB surface: a full-screen
+      // triangle sampling the frame. Four presents a frame, so that each
+      // shows above the display's 16.7 ms.
+      const tex = g.createTexture();
+      g.bindTexture(g.TEXTURE_2D, tex);
+      g.texParameteri(g.TEXTURE_2D, g.TEXTURE_MIN_FILTER, g.NEAREST);
+      g.texParameteri(g.TEXTURE_2D, g.TEXTURE_MAG_FILTER, g.NEAREST);
+      g.texStorage2D(g.TEXTURE_2D, 1, g.RGBA8, w, h);
+      const tfb = g.createFramebuffer();
+      g.bindFramebuffer(g.FRAMEBUFFER, tfb);
+      g.framebufferTexture2D(g.FRAMEBUFFER, g.COLOR_ATTACHMENT0, g.TEXTURE_2D, tex, 0);
+      g.bindFramebuffer(g.FRAMEBUFFER, null);
+      const shader = (type, src) => { const x = g.createShader(type); g.shaderSource(x, src); g.compileShader(x); return x; };
+      const copy = g.createProgram();
+      g.attachShader(copy, shader(g.VERTEX_SHADER, `#version 300 es
+        out vec2 uv;
+        void main() { uv = vec2(float((gl_VertexID << 1) & 2), float(gl_VertexID & 2)); gl_Position = vec4(uv * 2.0 - 1.0, 0.0, 1.0); }`));
+      g.attachShader(copy, shader(g.FRAGMENT_SHADER, `#version 300 es
+        precision mediump float; in vec2 uv; uniform sampler2D t; out vec4 o;
+        void main() { o = texture(t, vec2(uv.x, 1.0 - uv.y)); }`));
+      g.linkProgram(copy);
+      const times4 = (present) => frames((n) => {
+        g.bindFramebuffer(g.FRAMEBUFFER, tfb);
+        clear(n);
+        for (let k = 0; k < 4; k++) present();
+        g.bindFramebuffer(g.FRAMEBUFFER, null);
+      });
+      const blitted4 = await times4(() => {
+        g.bindFramebuffer(g.READ_FRAMEBUFFER, tfb);
+        g.bindFramebuffer(g.DRAW_FRAMEBUFFER, null);
+        g.blitFramebuffer(0, 0, w, h, 0, h, w, 0, g.COLOR_BUFFER_BIT, g.NEAREST);
+      });
+      const drawn4 = await times4(() => {
+        g.bindFramebuffer(g.FRAMEBUFFER, null);
+        g.viewport(0, 0, w, h);
+        g.useProgram(copy);
+        g.bindTexture(g.TEXTURE_2D, tex);
+        g.drawArrays(g.TRIANGLES, 0, 3);
+      });
+      return { cleared, blitted, blitted4, drawn4 };
     }, [viewport.width, viewport.height]);
-    console.log(`${viewport.width}×${viewport.height} bare WebGL2: cleared every frame ${floor.cleared.toFixed(1)} ms, drawn off screen and blitted (wgpu's present) ${floor.blitted.toFixed(1)} ms`);
+    console.log(`${viewport.width}×${viewport.height} bare WebGL2: cleared every frame ${floor.cleared.toFixed(1)} ms, drawn off screen and blitted (wgpu's present) ${floor.blitted.toFixed(1)} ms; four presents a frame: blitted flipped ${floor.blitted4.toFixed(1)} ms, drawn by a textured triangle (wgpu's sRGB present) ${floor.drawn4.toFixed(1)} ms`);
     await bare.goto(`${server.url}/`);
     await waitForState(bare, (s) => s.sessions.length > 0, 'the session list');
     await bare.evaluate(() => { window.mapwright_continuous = true; });
