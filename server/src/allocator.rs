@@ -3,13 +3,16 @@
 //! glibc serves an allocation from its heaps below the mmap threshold and
 //! maps it on its own above. The threshold starts at 128 KiB and, by
 //! default, rises to the size of any mapped block that is freed. A run
-//! frees many such blocks (branch-and-bound scratch, the optimiser's
-//! matrices, submap copies for events), so soon the loop-closure grid
-//! levels — hundreds of KiB each, kept for the whole run — land in the
-//! heaps between short-lived blocks, and the holes those leave stay
-//! resident. With the loop-closure searches on two threads, intel's peak
-//! RSS was 374–724 MiB for 257 MiB in use, and 281 MiB with the threshold
-//! held at 128 KiB. Setting it explicitly turns the rise off.
+//! frees many large short-lived blocks (search scratch, the optimiser's
+//! matrices, submap copies), and what was measured is the outcome: with
+//! the loop-closure searches on two threads, intel's peak RSS was
+//! 374–724 MiB from run to run for 257 MiB in use (`malloc_stats`: the
+//! main and the pose-graph worker's arenas held the excess), and 281 MiB
+//! with the threshold held at 128 KiB. The likely mechanism: once the
+//! threshold has risen, the loop-closure grid levels, hundreds of KiB each
+//! and kept for the whole run, land in the heaps between short-lived
+//! blocks, whose holes stay resident. Setting it explicitly turns the rise
+//! off.
 //! `MALLOC_MMAP_THRESHOLD_` in the environment still wins.
 
 /// The fixed threshold, bytes. intel peaked at 281, 283 and 284 MiB with

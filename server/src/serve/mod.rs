@@ -110,7 +110,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let workers = args
         .workers
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+        .unwrap_or_else(|| mapwright_engine::parallel::thread_count(0));
     let jobs = Arc::new(jobs::Jobs::new(store.clone(), workers));
     let app = Arc::new(App {
         store,
