@@ -218,7 +218,7 @@ mod tests {
         let submap = Submap {
             id: 0,
             local_pose: rigid(0.0, 0.0, 0.0),
-            grid,
+            grid: std::sync::Arc::new(grid),
             num_range_data: 1,
             finished: true,
         };

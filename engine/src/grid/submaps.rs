@@ -43,8 +43,10 @@ pub struct Submap {
     /// scan's origin (no rotation, as in Cartographer 2D). The grid itself
     /// is kept in local-frame coordinates.
     pub local_pose: Rigid2,
-    /// The grid, in local-frame coordinates.
-    pub grid: ProbabilityGrid,
+    /// The grid, in local-frame coordinates. Shared, so that a snapshot or
+    /// a finished submap reaches the graph and the event sinks without a
+    /// copy; an insertion copies it only while a snapshot is still held.
+    pub grid: Arc<ProbabilityGrid>,
     /// Scans inserted.
     pub num_range_data: usize,
     /// No more scans will be inserted.
@@ -105,14 +107,14 @@ impl ActiveSubmaps {
             result.started = Some(self.next_id - 1);
         }
         for s in &mut self.submaps {
-            self.inserter.insert(data, &mut s.grid);
+            self.inserter.insert(data, Arc::make_mut(&mut s.grid));
             s.num_range_data += 1;
             result.inserted_into.push(s.id);
         }
         if self.submaps[0].num_range_data >= 2 * self.config.num_range_data {
             let mut done = self.submaps.remove(0);
             done.finished = true;
-            done.grid = done.grid.cropped(2);
+            done.grid = Arc::new(done.grid.cropped(2));
             result.finished = Some(Arc::new(done));
         }
         result
@@ -120,7 +122,12 @@ impl ActiveSubmaps {
 
     fn start_submap(&mut self, origin: Point2<f64>) {
         // 100 × 100 cells to start, as Cartographer; the grid grows as needed.
-        let grid = ProbabilityGrid::new(origin, self.config.resolution, 100, 100);
+        let grid = Arc::new(ProbabilityGrid::new(
+            origin,
+            self.config.resolution,
+            100,
+            100,
+        ));
         self.submaps.push(Submap {
             id: self.next_id,
             local_pose: rigid(origin.x, origin.y, 0.0),

@@ -167,7 +167,7 @@ impl LocalSlam {
                 None,
             ),
             PointFilterKind::WeightedVoxel => {
-                let grid = self.submaps.matching_submap().map(|s| &s.grid);
+                let grid = self.submaps.matching_submap().map(|s| &*s.grid);
                 let (kept, unknown) = weighted_voxel_filter(
                     &returns,
                     grid,

@@ -363,7 +363,7 @@ fn submap_event(s: &Submap) -> Event {
         local_pose: s.local_pose,
         num_range_data: s.num_range_data,
         finished: s.finished,
-        grid: Arc::new(s.grid.clone()),
+        grid: Arc::clone(&s.grid),
     }
 }
 

@@ -304,7 +304,7 @@ impl LiveMap {
                 sub.id,
                 (
                     sub.local_pose,
-                    Arc::new(sub.grid.clone()),
+                    Arc::clone(&sub.grid),
                     sub.num_range_data,
                     true,
                 ),
@@ -395,7 +395,7 @@ impl LiveMap {
             .map(|(&id, (local_pose, grid, n, finished))| Submap {
                 id,
                 local_pose: *local_pose,
-                grid: (**grid).clone(),
+                grid: Arc::clone(grid),
                 num_range_data: *n,
                 finished: *finished,
             })
