@@ -29,9 +29,11 @@ pub struct ConstraintBuilderConfig {
     pub loop_closure_translation_weight: f64,
     /// Weight of loop-closure rotation.
     pub loop_closure_rotation_weight: f64,
-    /// Threads for the searches (0: one per core). Cartographer runs them
-    /// on a pool of its own; here they share the pose-graph worker's
-    /// batches: the searches for a new node, or for all nodes against a
+    /// Threads for the searches: the pose-graph worker's own and
+    /// `threads − 1` helpers; 0 (the default): helpers from one share of a
+    /// helper per core but one, held by the searches of every session in
+    /// the process at once (Cartographer runs them on a pool of its own).
+    /// A batch is the searches for a new node, or for all nodes against a
     /// newly finished submap. The result does not depend on it.
     pub threads: usize,
 }
