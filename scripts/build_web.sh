@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Builds the web app into web/dist (index.html + pkg/web.js + pkg/web_bg.wasm),
+# Builds the web app into web/dist (index.html, webgl2.js, pkg/web.js, pkg/web_bg.wasm),
 # which `mapwright serve` serves at `/`. Installs the WASM target and the
 # pinned wasm-bindgen CLI if they are missing. PROFILE=dev builds faster
 # (bigger, slower bundle).
@@ -24,6 +24,6 @@ rm -rf web/dist
 mkdir -p web/dist
 wasm-bindgen --target web --no-typescript --out-dir web/dist/pkg --out-name web \
   "target/wasm32-unknown-unknown/$dir/mapwright_web.wasm"
-cp web/index.html web/dist/index.html
+cp web/index.html web/webgl2.js web/dist/
 wasm=web/dist/pkg/web_bg.wasm
 printf 'web bundle: %s bytes (%s gzip) in web/dist\n' "$(stat -c %s $wasm)" "$(gzip -9c $wasm | wc -c)"

@@ -2,7 +2,8 @@
 // a fresh release server, then in headless Chromium (WebGL2 on SwiftShader)
 // measures the time from navigation to the first map on screen and the
 // frame time of the finished session while the app repaints continuously,
-// at two window sizes. For scale it also measures the page with no session
+// at two window sizes, with and without the page's SwiftShader workarounds
+// (web/webgl2.js). For scale it also measures the page with no session
 // open and the floor of the browser itself: a bare WebGL2 canvas cleared
 // every frame, and blitted from a framebuffer as wgpu presents. Also prints
 // the bundle size. Usage: node tests/browser/bench.mjs [LOG], or
@@ -121,21 +122,20 @@ try {
     console.log(`${viewport.width}×${viewport.height} no session open: frame ${empty.frame_ms.toFixed(1)} ms, UI ${empty.ui_ms.toFixed(1)} ms`);
     await bare.close();
 
-    const page = await browser.newPage({ viewport });
-    const start = Date.now();
-    await page.goto(`${server.url}/?session=${created.id}`);
-    let s = await waitForState(page, (s) => s.snapshot_done && s.submaps_drawn > 0 && s.nodes_drawn > 0, 'the map', 60000);
-    const firstMap = Date.now() - start;
-    const measure = async (label) => {
+    // The page as it is, then without its SwiftShader workarounds
+    // (web/webgl2.js).
+    for (const [label, query] of [['all layers', ''], ['all layers, ?webgl2=plain', '&webgl2=plain']]) {
+      const page = await browser.newPage({ viewport });
+      const start = Date.now();
+      await page.goto(`${server.url}/?session=${created.id}${query}`);
+      let s = await waitForState(page, (s) => s.snapshot_done && s.submaps_drawn > 0 && s.nodes_drawn > 0, 'the map', 60000);
+      if (!query) console.log(`${viewport.width}×${viewport.height}: first map ${Date.now() - start} ms after navigation`);
       await page.evaluate(() => { window.mapwright_continuous = true; });
       await page.waitForTimeout(6000);
       s = await state(page);
       console.log(`${viewport.width}×${viewport.height} ${label}: frame ${s.frame_ms.toFixed(1)} ms (${(1000 / s.frame_ms).toFixed(1)} fps), UI ${s.ui_ms.toFixed(1)} ms; ${s.nodes_drawn} nodes, ${s.submaps_drawn} submaps`);
-    };
-    console.log(`${viewport.width}×${viewport.height}: first map ${firstMap} ms after navigation`);
-    await measure('all layers');
-    await page.evaluate(() => { window.mapwright_continuous = false; });
-    await page.close();
+      await page.close();
+    }
   }
 } finally {
   await browser.close();

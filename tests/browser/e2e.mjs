@@ -8,7 +8,7 @@
 import assert from 'node:assert/strict';
 import { mkdirSync, readFileSync } from 'node:fs';
 import { join } from 'node:path';
-import { center, countDarkPixels, launch, root, startServer, state, waitForState } from './lib.mjs';
+import { center, countDarkPixels, countDifferentPixels, launch, root, startServer, state, waitForState } from './lib.mjs';
 
 const artifacts = process.env.MAPWRIGHT_ARTIFACTS || join(root, 'out/browser');
 mkdirSync(artifacts, { recursive: true });
@@ -94,6 +94,12 @@ try {
   await page.evaluate(() => { window.mapwright_continuous = false; });
   assert.ok(s.frame_ms > 0, `frame time: ${s.frame_ms}`);
   console.log(`frame time ${s.frame_ms.toFixed(1)} ms (${(1000 / s.frame_ms).toFixed(0)} fps) on SwiftShader, UI ${s.ui_ms.toFixed(1)} ms of it`);
+  // The page's SwiftShader workarounds (web/webgl2.js) took effect.
+  const webgl2 = await page.evaluate(() => window.mapwright_webgl2);
+  console.log(`WebGL2: ${JSON.stringify(webgl2)}`);
+  if (/SwiftShader/i.test(webgl2.renderer || '')) {
+    assert.ok(webgl2.opaque && webgl2.shader >= 1 && webgl2.present > 0, 'the SwiftShader workarounds did not apply');
+  }
 
   // Occupied cells are dark on the map; the empty map is mid grey.
   await page.waitForTimeout(500);
@@ -168,7 +174,19 @@ try {
   shared.on('pageerror', (e) => errors.push(String(e)));
   await shared.goto(`${server.url}/?session=${id}`);
   s = await waitForState(shared, (s) => s.selected === id && s.snapshot_done && s.final_graph && s.submaps_drawn > 0 && s.nodes_drawn > 100, 'the shared link', 30000);
-  await shared.screenshot({ path: join(artifacts, 'shared-link.png') });
+  await shared.waitForTimeout(500);
+  const sharedShot = await shared.screenshot({ path: join(artifacts, 'shared-link.png') });
+  // The same without the page's WebGL2 rewrites draws the same pixels.
+  const plain = await browser.newPage({ viewport: { width: 1024, height: 700 } });
+  plain.on('pageerror', (e) => errors.push(String(e)));
+  await plain.goto(`${server.url}/?session=${id}&webgl2=plain`);
+  await waitForState(plain, (s) => s.selected === id && s.snapshot_done && s.final_graph && s.submaps_drawn > 0 && s.nodes_drawn > 100, 'the plain page', 30000);
+  await plain.waitForTimeout(500);
+  const plainShot = await plain.screenshot({ path: join(artifacts, 'shared-link-plain.png') });
+  const differ = await countDifferentPixels(shared, sharedShot, plainShot);
+  console.log(`with and without the WebGL2 rewrites: ${differ} of ${1024 * 700} pixels differ`);
+  assert.ok(differ <= 1024 * 700 / 1000, `the WebGL2 rewrites change the picture: ${differ} pixels`);
+  await plain.close();
 
   // Delete through the API: the page drops the selection.
   await fetch(`${server.url}/api/sessions/${id}`, { method: 'DELETE' });

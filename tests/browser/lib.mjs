@@ -82,6 +82,30 @@ export async function countDarkPixels(page, png, rect, dark = 80) {
   }, { b64: png.toString('base64'), rect, dark });
 }
 
+/// Counts the pixels in which two screenshots of one size differ, decoding
+/// them in the page itself.
+export async function countDifferentPixels(page, a, b) {
+  return page.evaluate(async ([a64, b64]) => {
+    const pixels = async (b64) => {
+      const img = new Image();
+      img.src = `data:image/png;base64,${b64}`;
+      await img.decode();
+      const c = document.createElement('canvas');
+      c.width = img.width; c.height = img.height;
+      const g = c.getContext('2d');
+      g.drawImage(img, 0, 0);
+      return g.getImageData(0, 0, img.width, img.height).data;
+    };
+    const [pa, pb] = [await pixels(a64), await pixels(b64)];
+    if (pa.length !== pb.length) return Infinity;
+    let n = 0;
+    for (let i = 0; i < pa.length; i += 4) {
+      if (pa[i] !== pb[i] || pa[i + 1] !== pb[i + 1] || pa[i + 2] !== pb[i + 2]) n++;
+    }
+    return n;
+  }, [a.toString('base64'), b.toString('base64')]);
+}
+
 export function center(rect) {
   return { x: rect[0] + rect[2] / 2, y: rect[1] + rect[3] / 2 };
 }
