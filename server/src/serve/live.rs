@@ -121,12 +121,36 @@ fn filter_frame(time_ns: i64, update: &UpdateDiagnostics) -> Frame {
     }
 }
 
-/// Cells as bytes: 0 unknown, else 1 + round(254 p).
-fn tile_cells(grid: &ProbabilityGrid) -> Vec<u8> {
+/// Cells a tile's window snaps to. A tile carries only the window of its
+/// grid around the known cells: an active grid grows by doubling and may
+/// be mostly unknown (intel's last one: 3 200 × 3 200 cells, 160 m, for a
+/// corridor), which the viewer would upload and fit its view to. Snapped,
+/// the window changes only when the known cells cross a block, so the
+/// tiles in between still go as deltas (which need the same geometry).
+const TILE_BLOCK: i32 = 64;
+
+/// A tile's window of `grid`: first cell and size, in cells.
+fn tile_window(grid: &ProbabilityGrid) -> ((i32, i32), (i32, i32)) {
     let l = grid.limits();
-    let mut out = Vec::with_capacity((l.width * l.height) as usize);
-    for y in 0..l.height {
-        for x in 0..l.width {
+    let Some((lo, hi)) = grid.known_bounds() else {
+        return ((0, 0), (l.width, l.height));
+    };
+    let snap = |lo: i32, hi: i32, size: i32| {
+        let start = lo.div_euclid(TILE_BLOCK) * TILE_BLOCK;
+        let end = ((hi + 1 + TILE_BLOCK - 1).div_euclid(TILE_BLOCK) * TILE_BLOCK).min(size);
+        (start.max(0), end)
+    };
+    let (x0, x1) = snap(lo.0, hi.0, l.width);
+    let (y0, y1) = snap(lo.1, hi.1, l.height);
+    ((x0, y0), ((x1 - x0).max(0), (y1 - y0).max(0)))
+}
+
+/// The cells of a window as bytes, row-major: 0 unknown, else
+/// 1 + round(254 p).
+fn tile_cells(grid: &ProbabilityGrid, (x0, y0): (i32, i32), (w, h): (i32, i32)) -> Vec<u8> {
+    let mut out = Vec::with_capacity((w.max(0) * h.max(0)) as usize);
+    for y in y0..y0 + h {
+        for x in x0..x0 + w {
             out.push(
                 grid.probability((x, y))
                     .map_or(0, |p| 1 + (p.clamp(0.0, 1.0) * 254.0).round() as u8),
@@ -264,16 +288,20 @@ impl LiveMap {
     fn tile(&self, id: usize) -> Option<Arc<TileData>> {
         let (local, grid, _, finished) = self.submaps.get(&id)?;
         let l = grid.limits();
+        let (start, size) = tile_window(grid);
         Some(Arc::new(TileData {
             id: id as u32,
             pose: pose(&self.submap_global(id, local)),
             local_pose: pose(local),
             resolution: l.resolution,
-            origin: (l.origin_x, l.origin_y),
-            width: l.width.max(0) as u32,
-            height: l.height.max(0) as u32,
+            origin: (
+                l.origin_x + f64::from(start.0) * l.resolution,
+                l.origin_y + f64::from(start.1) * l.resolution,
+            ),
+            width: size.0 as u32,
+            height: size.1 as u32,
             finished: *finished,
-            cells: Arc::new(tile_cells(grid)),
+            cells: Arc::new(tile_cells(grid, start, size)),
             encoded: std::sync::Mutex::new(Vec::new()),
         }))
     }
@@ -469,4 +497,45 @@ pub fn snapshot_bytes(items: &[Item]) -> Vec<u8> {
         super::frame_file::append(&mut out, &frame);
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Point2;
+
+    #[test]
+    fn a_tile_is_the_known_window_snapped_to_blocks() {
+        // 300 × 300 cells of 0.1 m, origin at (-15, -15).
+        let mut grid = ProbabilityGrid::new(Point2::origin(), 0.1, 300, 300);
+        for (x, y, p) in [(-7.95, -6.95, 0.9), (-2.05, 5.05, 0.2), (0.05, 0.05, 0.7)] {
+            grid.set_probability_at(&Point2::new(x, y), p);
+        }
+        let (start, size) = tile_window(&grid);
+        // Known cells span x 70..=129, y 80..=200.
+        assert_eq!((start, size), ((64, 64), (128, 192)));
+        let cells = tile_cells(&grid, start, size);
+        assert_eq!(cells.len(), 128 * 192);
+        // The tile holds every known cell, at its place; the rest of the
+        // grid is unknown.
+        let l = grid.limits();
+        let mut known = 0;
+        for y in 0..l.height {
+            for x in 0..l.width {
+                let Some(p) = grid.probability((x, y)) else {
+                    continue;
+                };
+                known += 1;
+                let (tx, ty) = (x - start.0, y - start.1);
+                assert!((0..size.0).contains(&tx) && (0..size.1).contains(&ty));
+                let v = cells[(ty * size.0 + tx) as usize];
+                assert_eq!(v, 1 + (p * 254.0).round() as u8);
+            }
+        }
+        assert_eq!(known, 3);
+        assert_eq!(cells.iter().filter(|&&v| v != 0).count(), 3);
+        // A grid with nothing known goes whole.
+        let empty = ProbabilityGrid::new(Point2::origin(), 0.1, 100, 50);
+        assert_eq!(tile_window(&empty), ((0, 0), (100, 50)));
+    }
 }
