@@ -61,32 +61,13 @@ export async function waitForState(page, predicate, what, timeoutMs = 60000) {
   throw new Error(`timed out waiting for ${what}; last state: ${JSON.stringify(last)}`);
 }
 
-/// Counts the pixels of `png` (a screenshot) inside `rect` [x, y, w, h]
-/// whose grey level is below `dark`, decoding the PNG in the page itself.
-export async function countDarkPixels(page, png, rect, dark = 80) {
-  return page.evaluate(async ({ b64, rect, dark }) => {
-    const img = new Image();
-    img.src = `data:image/png;base64,${b64}`;
-    await img.decode();
-    const c = document.createElement('canvas');
-    c.width = img.width; c.height = img.height;
-    const g = c.getContext('2d');
-    g.drawImage(img, 0, 0);
-    const [x, y, w, h] = rect.map(Math.round);
-    const px = g.getImageData(x, y, w, h).data;
-    let n = 0;
-    for (let i = 0; i < px.length; i += 4) {
-      if (px[i] < dark && px[i + 1] < dark && px[i + 2] < dark) n++;
-    }
-    return n;
-  }, { b64: png.toString('base64'), rect, dark });
-}
-
-/// Counts the pixels in which two screenshots of one size differ, decoding
-/// them in the page itself.
-export async function countDifferentPixels(page, a, b) {
-  return page.evaluate(async ([a64, b64]) => {
-    const pixels = async (b64) => {
+/// Decodes screenshots (PNG buffers) in the page itself and counts, inside
+/// `rect` [x, y, w, h] (the whole image if null), the pixels of the first
+/// that are darker than `dark` in every channel, and those in which it and
+/// the second differ.
+async function countPixels(page, pngs, rect, dark) {
+  return page.evaluate(async ({ pngs, rect, dark }) => {
+    const decode = async (b64) => {
       const img = new Image();
       img.src = `data:image/png;base64,${b64}`;
       await img.decode();
@@ -94,16 +75,29 @@ export async function countDifferentPixels(page, a, b) {
       c.width = img.width; c.height = img.height;
       const g = c.getContext('2d');
       g.drawImage(img, 0, 0);
-      return g.getImageData(0, 0, img.width, img.height).data;
+      const [x, y, w, h] = (rect || [0, 0, img.width, img.height]).map(Math.round);
+      return g.getImageData(x, y, w, h).data;
     };
-    const [pa, pb] = [await pixels(a64), await pixels(b64)];
-    if (pa.length !== pb.length) return Infinity;
-    let n = 0;
-    for (let i = 0; i < pa.length; i += 4) {
-      if (pa[i] !== pb[i] || pa[i + 1] !== pb[i + 1] || pa[i + 2] !== pb[i + 2]) n++;
+    const [a, b] = await Promise.all(pngs.map(decode));
+    let darker = 0;
+    let differ = b && b.length !== a.length ? Infinity : 0;
+    for (let i = 0; i < a.length; i += 4) {
+      if (a[i] < dark && a[i + 1] < dark && a[i + 2] < dark) darker++;
+      if (b && differ !== Infinity && (a[i] !== b[i] || a[i + 1] !== b[i + 1] || a[i + 2] !== b[i + 2])) differ++;
     }
-    return n;
-  }, [a.toString('base64'), b.toString('base64')]);
+    return { darker, differ };
+  }, { pngs: pngs.map((p) => p.toString('base64')), rect, dark });
+}
+
+/// Counts the pixels of `png` (a screenshot) inside `rect` [x, y, w, h]
+/// whose grey level is below `dark`.
+export async function countDarkPixels(page, png, rect, dark = 80) {
+  return (await countPixels(page, [png], rect, dark)).darker;
+}
+
+/// Counts the pixels in which two screenshots of one size differ.
+export async function countDifferentPixels(page, a, b) {
+  return (await countPixels(page, [a, b], null, 0)).differ;
 }
 
 export function center(rect) {
