@@ -71,13 +71,11 @@ where
     F: Fn(&T) -> R + Sync,
 {
     let wanted = items.len().saturating_sub(1);
-    let shared;
-    let helpers = if threads == 0 {
-        shared = SharedHelpers::take(wanted);
-        shared.0
-    } else {
-        (threads - 1).min(wanted)
-    };
+    // Held until the map is done, then given back.
+    let shared = (threads == 0).then(|| SharedHelpers::take(wanted));
+    let helpers = shared
+        .as_ref()
+        .map_or((threads.max(1) - 1).min(wanted), |s| s.0);
     if helpers == 0 {
         return items.iter().map(f).collect();
     }

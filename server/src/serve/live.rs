@@ -135,14 +135,17 @@ fn tile_window(grid: &ProbabilityGrid) -> ((i32, i32), (i32, i32)) {
     let Some((lo, hi)) = grid.known_bounds() else {
         return ((0, 0), (l.width, l.height));
     };
+    // Known cells lie in the grid (indices from 0): the blocks holding
+    // `lo` to `hi`, cut at the grid's edge.
     let snap = |lo: i32, hi: i32, size: i32| {
-        let start = lo.div_euclid(TILE_BLOCK) * TILE_BLOCK;
-        let end = ((hi + 1 + TILE_BLOCK - 1).div_euclid(TILE_BLOCK) * TILE_BLOCK).min(size);
-        (start.max(0), end)
+        (
+            lo / TILE_BLOCK * TILE_BLOCK,
+            ((hi / TILE_BLOCK + 1) * TILE_BLOCK).min(size),
+        )
     };
     let (x0, x1) = snap(lo.0, hi.0, l.width);
     let (y0, y1) = snap(lo.1, hi.1, l.height);
-    ((x0, y0), ((x1 - x0).max(0), (y1 - y0).max(0)))
+    ((x0, y0), (x1 - x0, y1 - y0))
 }
 
 /// The cells of a window as bytes, row-major: 0 unknown, else
