@@ -3,8 +3,9 @@
 // software rasteriser a browser runs WebGL2 on when there is no GPU, and
 // apply only there; window.mapwright_webgl2 says what took effect, and
 // `?webgl2=plain` in the address turns them off. A finished intel session
-// (6 846 nodes) at 1280×800, three pairs: 28.8, 27.2, 29.8 ms a frame,
-// against 41.4, 33.3, 48.6 ms plain; the screenshots byte-identical.
+// (6 846 nodes), tests/browser/bench.mjs: 1280×800 17.0 and 16.6 ms a
+// frame (the display's 60 Hz) against 36.5 and 36.3 ms plain; 1920×1080
+// 23.7 against 55.9 ms. The e2e test finds no pixel that differs.
 //
 // 1. An opaque context. wgpu asks the canvas for a context with only
 //    `antialias: false`, and a canvas keeps the attributes of its first
@@ -18,13 +19,14 @@
 //    44–52 ms a frame with the branches settled). The GLSL that wgpu hands
 //    WebGL is rewritten with them settled; if naga's output ever changes
 //    and the patterns miss, the shader stays as it was.
-// 3. A present that does not flip by blitting. wgpu draws the frame into a
-//    texture and presents it with a blitFramebuffer that flips it
-//    vertically, which SwiftShader does slowly (four a frame at 1280×800:
-//    65.7 ms, against 33.7 ms for four full-screen textured draws). That
-//    one blit becomes such a draw, and the GL state it touches is restored.
+// 3. No present copy. wgpu draws the frame into a texture and presents it
+//    with a blitFramebuffer that flips it vertically, a full-window copy
+//    that SwiftShader does slowly (four a frame at 1280×800: 65.7 ms,
+//    against 33.7 ms for four full-screen textured draws). The frame's
+//    render pass is sent to the canvas itself instead, and CSS flips the
+//    canvas (see renderToCanvas).
 
-const state = { opaque: false, shader: 0, present: 0 };
+const state = { opaque: false, shader: 0, present: 0, direct: 0, flipped: false };
 window.mapwright_webgl2 = state;
 
 // Prepares `canvas` for wgpu if it will take WebGL2: when the browser has
@@ -42,7 +44,7 @@ export async function prepare(canvas) {
   // rewrite misbehave).
   if (!/SwiftShader/i.test(renderer) || new URLSearchParams(location.search).get('webgl2') === 'plain') return;
   settleEguiShader(gl);
-  presentByDrawing(gl);
+  renderToCanvas(gl, canvas);
 }
 
 function settleEguiShader(gl) {
@@ -61,7 +63,59 @@ function settleEguiShader(gl) {
   };
 }
 
-function presentByDrawing(gl) {
+// Renders wgpu's frame straight into the canvas. wgpu draws a frame into
+// a texture of its own, in wgpu's row order (row 0 the top), and presents
+// it by a flipping copy to the canvas. Here the render pass that targets
+// that texture is sent to the canvas's drawing buffer instead: the same
+// pixels land in the same rows, and the canvas is shown flipped by CSS,
+// which the compositor does for nothing. The present then has nothing to
+// copy. A frame texture not yet seen (the first, or a new one after a
+// resize) is copied once by a draw, unflipped as the canvas is flipped,
+// and its later frames go straight to the canvas.
+function renderToCanvas(gl, canvas) {
+  const program = copyProgram(gl);
+  if (!program) return;
+  canvas.style.transform = 'scaleY(-1)';
+  state.flipped = true;
+  let frameTexture = null;
+  let direct = false;
+  const bindFramebuffer = gl.bindFramebuffer.bind(gl);
+  const attach = gl.framebufferTexture2D.bind(gl);
+  gl.framebufferTexture2D = (target, attachment, textarget, texture, level) => {
+    attach(target, attachment, textarget, texture, level);
+    if (texture !== null && texture === frameTexture && target === gl.DRAW_FRAMEBUFFER
+      && attachment === gl.COLOR_ATTACHMENT0 && level === 0) {
+      bindFramebuffer(gl.DRAW_FRAMEBUFFER, null);
+      direct = true;
+    }
+  };
+  // The canvas's one colour buffer is BACK, not an attachment.
+  const drawBuffers = gl.drawBuffers.bind(gl);
+  gl.drawBuffers = (buffers) => drawBuffers(
+    direct && gl.getParameter(gl.DRAW_FRAMEBUFFER_BINDING) === null ? [gl.BACK] : buffers);
+  const blit = gl.blitFramebuffer.bind(gl);
+  gl.blitFramebuffer = (sx0, sy0, sx1, sy1, dx0, dy0, dx1, dy1, mask, filter) => {
+    const presents = mask === gl.COLOR_BUFFER_BIT && sx0 === 0 && sy1 === 0 && dx0 === 0 && dy0 === 0
+      && sx1 === dx1 && sy0 === dy1 && gl.getParameter(gl.DRAW_FRAMEBUFFER_BINDING) === null;
+    const source = presents && gl.getFramebufferAttachmentParameter(
+      gl.READ_FRAMEBUFFER, gl.COLOR_ATTACHMENT0, gl.FRAMEBUFFER_ATTACHMENT_OBJECT_NAME);
+    if (!(source instanceof WebGLTexture)) {
+      blit(sx0, sy0, sx1, sy1, dx0, dy0, dx1, dy1, mask, filter);
+      return;
+    }
+    if (source === frameTexture && direct) {
+      state.direct += 1;
+    } else {
+      frameTexture = source;
+      drawTexture(gl, program, source, dx1, dy1);
+      state.present += 1;
+    }
+    direct = false;
+  };
+}
+
+// A full-screen triangle that copies a texture texel for pixel.
+function copyProgram(gl) {
   const compile = (type, text) => {
     const s = gl.createShader(type);
     gl.shaderSource(s, text);
@@ -77,57 +131,45 @@ function presentByDrawing(gl) {
   gl.attachShader(program, compile(gl.FRAGMENT_SHADER, `#version 300 es
     precision highp float;
     uniform highp sampler2D frame;
-    uniform int height;
     out vec4 color;
     void main() {
-      ivec2 p = ivec2(gl_FragCoord.xy);
-      color = texelFetch(frame, ivec2(p.x, height - 1 - p.y), 0);
+      color = texelFetch(frame, ivec2(gl_FragCoord.xy), 0);
     }`));
   gl.linkProgram(program);
-  if (!gl.getProgramParameter(program, gl.LINK_STATUS)) return;
-  const heightAt = gl.getUniformLocation(program, 'height');
-  const frameAt = gl.getUniformLocation(program, 'frame');
-  const vao = gl.createVertexArray();
-  const blit = gl.blitFramebuffer.bind(gl);
-  gl.blitFramebuffer = (sx0, sy0, sx1, sy1, dx0, dy0, dx1, dy1, mask, filter) => {
-    const flipsToCanvas = mask === gl.COLOR_BUFFER_BIT && sx0 === 0 && sy1 === 0 && dx0 === 0 && dy0 === 0
-      && sx1 === dx1 && sy0 === dy1 && gl.getParameter(gl.DRAW_FRAMEBUFFER_BINDING) === null;
-    const source = flipsToCanvas && gl.getFramebufferAttachmentParameter(
-      gl.READ_FRAMEBUFFER, gl.COLOR_ATTACHMENT0, gl.FRAMEBUFFER_ATTACHMENT_OBJECT_NAME);
-    if (!(source instanceof WebGLTexture)) {
-      blit(sx0, sy0, sx1, sy1, dx0, dy0, dx1, dy1, mask, filter);
-      return;
-    }
-    const saved = {
-      program: gl.getParameter(gl.CURRENT_PROGRAM),
-      vao: gl.getParameter(gl.VERTEX_ARRAY_BINDING),
-      unit: gl.getParameter(gl.ACTIVE_TEXTURE),
-      viewport: gl.getParameter(gl.VIEWPORT),
-      mask: gl.getParameter(gl.COLOR_WRITEMASK),
-      enabled: [gl.BLEND, gl.SCISSOR_TEST, gl.DEPTH_TEST, gl.STENCIL_TEST, gl.CULL_FACE, gl.RASTERIZER_DISCARD]
-        .map((cap) => [cap, gl.isEnabled(cap)]),
-    };
-    gl.activeTexture(gl.TEXTURE0);
-    const texture = gl.getParameter(gl.TEXTURE_BINDING_2D);
-    const sampler = gl.getParameter(gl.SAMPLER_BINDING);
-    for (const [cap] of saved.enabled) gl.disable(cap);
-    gl.colorMask(true, true, true, true);
-    gl.viewport(0, 0, dx1, dy1);
-    gl.useProgram(program);
-    gl.bindVertexArray(vao);
-    gl.bindTexture(gl.TEXTURE_2D, source);
-    gl.bindSampler(0, null);
-    gl.uniform1i(frameAt, 0);
-    gl.uniform1i(heightAt, sy0);
-    gl.drawArrays(gl.TRIANGLES, 0, 3);
-    gl.bindSampler(0, sampler);
-    gl.bindTexture(gl.TEXTURE_2D, texture);
-    gl.activeTexture(saved.unit);
-    gl.bindVertexArray(saved.vao);
-    gl.useProgram(saved.program);
-    gl.viewport(...saved.viewport);
-    gl.colorMask(...saved.mask);
-    for (const [cap, on] of saved.enabled) if (on) gl.enable(cap);
-    state.present += 1;
+  if (!gl.getProgramParameter(program, gl.LINK_STATUS)) return null;
+  return { program, frame: gl.getUniformLocation(program, 'frame'), vao: gl.createVertexArray() };
+}
+
+// Copies `texture` into the canvas (the draw framebuffer), restoring every
+// piece of GL state it touches.
+function drawTexture(gl, copy, texture, width, height) {
+  const saved = {
+    program: gl.getParameter(gl.CURRENT_PROGRAM),
+    vao: gl.getParameter(gl.VERTEX_ARRAY_BINDING),
+    unit: gl.getParameter(gl.ACTIVE_TEXTURE),
+    viewport: gl.getParameter(gl.VIEWPORT),
+    mask: gl.getParameter(gl.COLOR_WRITEMASK),
+    enabled: [gl.BLEND, gl.SCISSOR_TEST, gl.DEPTH_TEST, gl.STENCIL_TEST, gl.CULL_FACE, gl.RASTERIZER_DISCARD]
+      .map((cap) => [cap, gl.isEnabled(cap)]),
   };
+  gl.activeTexture(gl.TEXTURE0);
+  const bound = gl.getParameter(gl.TEXTURE_BINDING_2D);
+  const sampler = gl.getParameter(gl.SAMPLER_BINDING);
+  for (const [cap] of saved.enabled) gl.disable(cap);
+  gl.colorMask(true, true, true, true);
+  gl.viewport(0, 0, width, height);
+  gl.useProgram(copy.program);
+  gl.bindVertexArray(copy.vao);
+  gl.bindTexture(gl.TEXTURE_2D, texture);
+  gl.bindSampler(0, null);
+  gl.uniform1i(copy.frame, 0);
+  gl.drawArrays(gl.TRIANGLES, 0, 3);
+  gl.bindSampler(0, sampler);
+  gl.bindTexture(gl.TEXTURE_2D, bound);
+  gl.activeTexture(saved.unit);
+  gl.bindVertexArray(saved.vao);
+  gl.useProgram(saved.program);
+  gl.viewport(...saved.viewport);
+  gl.colorMask(...saved.mask);
+  for (const [cap, on] of saved.enabled) if (on) gl.enable(cap);
 }

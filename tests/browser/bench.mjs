@@ -2,8 +2,9 @@
 // a fresh release server, then in headless Chromium (WebGL2 on SwiftShader)
 // measures the time from navigation to the first map on screen and the
 // frame time of the finished session while the app repaints continuously,
-// at two window sizes, with and without the page's SwiftShader workarounds
-// (web/webgl2.js). For scale it also measures the page with no session
+// still and while the map is dragged, at three window sizes, with and
+// without the page's SwiftShader workarounds (web/webgl2.js). A frame
+// takes at least 16.7 ms: the headless display runs at 60 Hz. For scale it also measures the page with no session
 // open and the floor of the browser itself: a bare WebGL2 canvas cleared
 // every frame, and blitted from a framebuffer as wgpu presents. Also prints
 // the bundle size. Usage: node tests/browser/bench.mjs [LOG], or
@@ -38,7 +39,7 @@ try {
       await new Promise((r) => setTimeout(r, 500));
     }
   }
-  for (const viewport of [{ width: 1280, height: 800 }, { width: 800, height: 600 }]) {
+  for (const viewport of [{ width: 1920, height: 1080 }, { width: 1280, height: 800 }, { width: 800, height: 600 }]) {
     const bare = await browser.newPage({ viewport });
     await bare.setContent(`<canvas id=c width=${viewport.width} height=${viewport.height}></canvas>`);
     // The browser's floor: a WebGL2 canvas cleared every frame, and the
@@ -134,6 +135,21 @@ try {
       await page.waitForTimeout(6000);
       s = await state(page);
       console.log(`${viewport.width}×${viewport.height} ${label}: frame ${s.frame_ms.toFixed(1)} ms (${(1000 / s.frame_ms).toFixed(1)} fps), UI ${s.ui_ms.toFixed(1)} ms; ${s.nodes_drawn} nodes, ${s.submaps_drawn} submaps`);
+      if (!query) {
+        // Dragging the map: every frame composes the view again.
+        const [mx, my, mw, mh] = s.rects.map;
+        const [x0, y0] = [mx + mw / 2, my + mh / 2];
+        await page.mouse.move(x0, y0);
+        await page.mouse.down();
+        const t0 = Date.now();
+        for (let i = 1; Date.now() - t0 < 4000; i++) {
+          await page.mouse.move(x0 + 40 * Math.sin(i / 10), y0 + 40 * Math.cos(i / 10));
+          await page.waitForTimeout(5);
+        }
+        const panned = await state(page);
+        await page.mouse.up();
+        console.log(`${viewport.width}×${viewport.height} panning: frame ${panned.frame_ms.toFixed(1)} ms (${(1000 / panned.frame_ms).toFixed(1)} fps)`);
+      }
       await page.close();
     }
   }

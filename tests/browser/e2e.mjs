@@ -98,7 +98,10 @@ try {
   const webgl2 = await page.evaluate(() => window.mapwright_webgl2);
   console.log(`WebGL2: ${JSON.stringify(webgl2)}`);
   if (/SwiftShader/i.test(webgl2.renderer || '')) {
-    assert.ok(webgl2.opaque && webgl2.shader >= 1 && webgl2.present > 0, 'the SwiftShader workarounds did not apply');
+    assert.ok(webgl2.opaque && webgl2.shader >= 1 && webgl2.flipped, 'the SwiftShader workarounds did not apply');
+    // Frames after the first of each frame texture are drawn straight into
+    // the canvas, with no present copy.
+    assert.ok(webgl2.direct > webgl2.present, `frames drawn in the canvas: ${webgl2.direct}, copied: ${webgl2.present}`);
   }
 
   // Occupied cells are dark on the map; the empty map is mid grey.
