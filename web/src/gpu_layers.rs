@@ -13,13 +13,15 @@
 //! Lines are WebGL's: one pixel wide.
 
 use std::collections::{HashMap, HashSet};
+use std::hash::{DefaultHasher, Hash, Hasher};
 
 use eframe::egui_wgpu::{self, CallbackResources, CallbackTrait, RenderState, ScreenDescriptor};
 use eframe::wgpu;
 use egui::{Pos2, Rect};
 
 use crate::map_view::{BACKGROUND, LayerContent, LayerPainter, cell_shade};
-use crate::model::Submap;
+use crate::model::{Submap, submap_corners};
+use crate::world_cache::{self, Camera, Fit, Window, WorldBox};
 
 const SHADER: &str = r"
 struct Out {
@@ -75,10 +77,12 @@ const LINE_VERTEX_BYTES: u64 = 24;
 
 /// The GPU side, kept in egui-wgpu's callback resources.
 struct Resources {
-    /// Draws a submap's cells into the composed view.
+    /// Draws a submap's cells into the composed view or the cache.
     cells: wgpu::RenderPipeline,
     /// Draws the composed view into egui's frame.
     copy: wgpu::RenderPipeline,
+    /// Draws the cache of finished submaps into the composed view.
+    cached: wgpu::RenderPipeline,
     /// Draws line segments into the composed view.
     lines: wgpu::RenderPipeline,
     layout: wgpu::BindGroupLayout,
@@ -94,11 +98,14 @@ struct Resources {
     line_vertices: Option<(wgpu::Buffer, u64)>,
     /// Per submap id: its texture's size and bind group.
     textures: HashMap<u32, ([u32; 2], wgpu::Texture, wgpu::BindGroup)>,
-    composed: Option<Composed>,
+    composed: Option<Target>,
+    /// The finished submaps in world space (see [`crate::world_cache`]).
+    cache: Option<Target>,
 }
 
-/// The submaps composed over the background, the size of the view.
-struct Composed {
+/// A texture drawn into and then sampled: the composed view (the submaps
+/// over the background, the size of the view) or the cache.
+struct Target {
     size: [u32; 2],
     texture: wgpu::Texture,
     group: wgpu::BindGroup,
@@ -115,11 +122,20 @@ struct Frame {
     content: Option<Content>,
 }
 
+/// A quad: the submap id and its four vertices (strip order).
+type Quad = (u32, [[f32; 4]; 4]);
+
 /// The layers to compose.
 struct Content {
     uploads: Vec<Upload>,
-    /// Per quad: the submap id and its four vertices (strip order).
-    quads: Vec<(u32, [[f32; 4]; 4])>,
+    /// Every submap shown, cached or not: their textures stay.
+    shown: HashSet<u32>,
+    /// The cache to draw again: its size and its submaps' quads in it.
+    rebuild: Option<([u32; 2], Vec<Quad>)>,
+    /// The cache's quad in the view, if a cache is shown.
+    cache_quad: Option<[[f32; 4]; 4]>,
+    /// The submaps drawn over the cache (those not finished).
+    quads: Vec<Quad>,
     /// Line segments' vertices: position and premultiplied RGBA.
     lines: Vec<[f32; 6]>,
 }
@@ -138,7 +154,20 @@ pub struct GpuLayers {
     /// Per submap id, the version the GPU holds.
     uploaded: HashMap<u32, u64>,
     max_side: u32,
+    /// What the GPU's cache holds: its submaps' key and its window.
+    cache: Option<(u64, Window)>,
+    /// The last content's view, to tell a still view from a moving one.
+    last_view: Option<(Camera, Rect)>,
+    /// The cache was kept for a moving view at texels off its pixels.
+    unsettled: bool,
 }
+
+/// The cache's largest side, texels (at most 64 MiB of RGBA).
+const CACHE_SIDE: u32 = 4096;
+/// How far the cache reaches past the view on each side once the view
+/// moves, as a fraction of the view's size: a drag goes that far before
+/// the cache is drawn again.
+const CACHE_MARGIN: f64 = 0.25;
 
 impl GpuLayers {
     /// Creates the pipeline in `render_state`'s callback resources.
@@ -242,6 +271,14 @@ impl GpuLayers {
             strip,
             None,
         );
+        // The cache: premultiplied grey and coverage, over the background.
+        let cached = pipeline(
+            &pipeline_layout,
+            ["vs", "fs_copy"],
+            &quad_vertices,
+            strip,
+            premultiplied,
+        );
         let lines = pipeline(
             &no_bindings,
             ["vs_line", "fs_line"],
@@ -268,6 +305,7 @@ impl GpuLayers {
             .insert(Resources {
                 cells,
                 copy,
+                cached,
                 lines,
                 layout,
                 sampler,
@@ -277,10 +315,14 @@ impl GpuLayers {
                 line_vertices: None,
                 textures: HashMap::new(),
                 composed: None,
+                cache: None,
             });
         Self {
             uploaded: HashMap::new(),
             max_side: device.limits().max_texture_dimension_2d,
+            cache: None,
+            last_view: None,
+            unsettled: false,
         }
     }
 }
@@ -296,12 +338,13 @@ fn texels(s: &Submap) -> Vec<u8> {
 impl LayerPainter for GpuLayers {
     fn paint(
         &mut self,
-        _ctx: &egui::Context,
+        ctx: &egui::Context,
         painter: &egui::Painter,
         rect: Rect,
         layers: Option<&LayerContent<'_>>,
     ) {
-        let content = layers.map(|layers| self.content(rect, layers));
+        let ppp = f64::from(ctx.pixels_per_point());
+        let content = layers.map(|layers| self.content(rect, ppp, layers));
         painter.add(egui_wgpu::Callback::new_paint_callback(
             rect,
             Frame { rect, content },
@@ -310,14 +353,24 @@ impl LayerPainter for GpuLayers {
 
     fn forget(&mut self) {
         self.uploaded.clear();
+        self.cache = None;
+        self.last_view = None;
+    }
+
+    fn wants_content(&self) -> bool {
+        self.unsettled
     }
 }
 
 impl GpuLayers {
-    /// The vertices of `layers` in `rect`, and the submaps to upload.
-    fn content(&mut self, rect: Rect, layers: &LayerContent<'_>) -> Content {
+    /// The vertices of `layers` in `rect` (`ppp` pixels per point), the
+    /// submaps to upload, and the cache to draw again if it must be.
+    fn content(&mut self, rect: Rect, ppp: f64, layers: &LayerContent<'_>) -> Content {
         let mut content = Content {
             uploads: Vec::new(),
+            shown: HashSet::new(),
+            rebuild: None,
+            cache_quad: None,
             quads: Vec::with_capacity(layers.submaps.len()),
             lines: Vec::new(),
         };
@@ -328,6 +381,7 @@ impl GpuLayers {
                 1.0 - 2.0 * (p.y - rect.top()) / rect.height(),
             ]
         };
+        let mut drawable = Vec::with_capacity(layers.submaps.len());
         for (s, corners) in &layers.submaps {
             let (id, size) = (s.tile.id, [s.tile.width, s.tile.height]);
             if size[0] == 0 || size[1] == 0 || size[0].max(size[1]) > self.max_side {
@@ -337,22 +391,34 @@ impl GpuLayers {
                 content.uploads.push((id, size, texels(s)));
                 self.uploaded.insert(id, s.version);
             }
-            // Strip order: bottom-left, bottom-right, top-left, top-right;
-            // cell row 0 is the grid's bottom row and the texture's first.
-            let vertex = |i: usize, uv: [f32; 2]| {
-                let [x, y] = ndc(corners[i]);
+            content.shown.insert(id);
+            drawable.push((*s, corners));
+        }
+        // The finished submaps first in id order go to the cache; the
+        // rest are drawn over it.
+        let finished = drawable.iter().take_while(|(s, _)| s.tile.finished).count();
+        let (cached, live) = drawable.split_at(finished);
+        self.cache_content(rect, ppp, layers, cached, &mut content);
+        if let Some((_, window)) = &self.cache
+            && !cached.is_empty()
+        {
+            // Strip order; the cache's row 0 is its top (max y).
+            let WorldBox { lo, hi } = window.world;
+            let vertex = |p: [f64; 2], uv: [f32; 2]| {
+                let [x, y] = ndc(layers.camera.to_screen(p));
                 [x, y, uv[0], uv[1]]
             };
-            content.quads.push((
-                id,
-                [
-                    vertex(0, [0.0, 0.0]),
-                    vertex(1, [1.0, 0.0]),
-                    vertex(3, [0.0, 1.0]),
-                    vertex(2, [1.0, 1.0]),
-                ],
-            ));
+            content.cache_quad = Some([
+                vertex(lo, [0.0, 1.0]),
+                vertex([hi[0], lo[1]], [1.0, 1.0]),
+                vertex([lo[0], hi[1]], [0.0, 0.0]),
+                vertex(hi, [1.0, 0.0]),
+            ]);
         }
+        content.quads = live
+            .iter()
+            .map(|(s, corners)| (s.tile.id, strip((**corners).map(ndc))))
+            .collect();
         for l in &layers.lines {
             let [r, g, b, a] = l.stroke.color.to_normalized_gamma_f32();
             let vertex = |p: Pos2| {
@@ -369,6 +435,91 @@ impl GpuLayers {
         }
         content
     }
+
+    /// Decides whether the cache of `cached` serves this view; if not,
+    /// picks its new window and puts the quads to draw it in `content`.
+    fn cache_content(
+        &mut self,
+        rect: Rect,
+        ppp: f64,
+        layers: &LayerContent<'_>,
+        cached: &[(&Submap, &[Pos2; 4])],
+        content: &mut Content,
+    ) {
+        let mut hasher = DefaultHasher::new();
+        let mut bounds = WorldBox::EMPTY;
+        for (s, _) in cached {
+            let t = &s.tile;
+            (t.id, s.version, t.pose.x.to_bits(), t.pose.y.to_bits()).hash(&mut hasher);
+            t.pose.theta.to_bits().hash(&mut hasher);
+            for c in submap_corners(t) {
+                bounds.grow(c);
+            }
+        }
+        let key = hasher.finish();
+        let view = layers.camera.world_box(rect);
+        let texel = 1.0 / (layers.camera.scale * ppp);
+        let side = CACHE_SIDE.min(self.max_side);
+        // While the view moves the cache may be a little off its pixels;
+        // once still, it is drawn again at them.
+        let still = self.last_view == Some((layers.camera, rect));
+        self.last_view = Some((layers.camera, rect));
+        let tolerance = if still {
+            world_cache::STILL
+        } else {
+            world_cache::MOVING
+        };
+        let fit = |cache: &Option<(u64, Window)>, tolerance| {
+            cache
+                .as_ref()
+                .filter(|(k, _)| *k == key)
+                .map(|(_, w)| world_cache::fit(w, view, bounds, texel, side, tolerance))
+        };
+        let found = fit(&self.cache, tolerance);
+        self.unsettled =
+            found == Some(Fit::Serves) && fit(&self.cache, world_cache::STILL) != Some(Fit::Serves);
+        if cached.is_empty() || found == Some(Fit::Serves) {
+            return;
+        }
+        let margin = if found == Some(Fit::Left) {
+            CACHE_MARGIN
+        } else {
+            0.0
+        };
+        self.cache = world_cache::window(view, bounds, texel, margin, side).map(|w| (key, w));
+        let Some((_, window)) = &self.cache else {
+            return;
+        };
+        let WorldBox { lo, hi } = window.world;
+        let to_ndc = |p: [f64; 2]| {
+            [
+                (2.0 * (p[0] - lo[0]) / (hi[0] - lo[0]) - 1.0) as f32,
+                (2.0 * (p[1] - lo[1]) / (hi[1] - lo[1]) - 1.0) as f32,
+            ]
+        };
+        let quads = cached
+            .iter()
+            .map(|(s, _)| (s.tile.id, strip(submap_corners(&s.tile).map(to_ndc))))
+            .collect();
+        content.rebuild = Some((window.size, quads));
+    }
+}
+
+/// A submap's quad in strip order (bottom-left, bottom-right, top-left,
+/// top-right) from its corners (bottom-left, bottom-right, top-right,
+/// top-left) in NDC; cell row 0 is the grid's bottom row and the texture's
+/// first.
+fn strip(corners: [[f32; 2]; 4]) -> [[f32; 4]; 4] {
+    let vertex = |i: usize, uv: [f32; 2]| {
+        let [x, y] = corners[i];
+        [x, y, uv[0], uv[1]]
+    };
+    [
+        vertex(0, [0.0, 0.0]),
+        vertex(1, [1.0, 0.0]),
+        vertex(3, [0.0, 1.0]),
+        vertex(2, [1.0, 1.0]),
+    ]
 }
 
 impl CallbackTrait for Frame {
@@ -384,15 +535,21 @@ impl CallbackTrait for Frame {
             return Vec::new();
         };
         // Textures of submaps no longer shown (another session) go.
-        let shown: HashSet<u32> = content.quads.iter().map(|(id, _)| *id).collect();
-        r.textures.retain(|id, _| shown.contains(id));
+        r.textures.retain(|id, _| content.shown.contains(id));
         for (id, size, data) in &content.uploads {
             r.upload(device, queue, *id, *size, data);
         }
-        let vertices: Vec<u8> = std::iter::once(&VIEW_QUAD)
-            .chain(content.quads.iter().map(|(_, v)| v))
-            .flat_map(|v| v.iter().flatten().flat_map(|f| f.to_le_bytes()))
-            .collect();
+        // The view's quad, the cache's (or a stand-in), the submaps over
+        // it, the submaps into the cache: see `Resources::compose`.
+        let rebuild = content.rebuild.iter().flat_map(|(_, quads)| quads);
+        let vertices: Vec<u8> = [
+            &VIEW_QUAD,
+            content.cache_quad.as_ref().unwrap_or(&VIEW_QUAD),
+        ]
+        .into_iter()
+        .chain(content.quads.iter().chain(rebuild).map(|(_, v)| v))
+        .flat_map(|v| v.iter().flatten().flat_map(|f| f.to_le_bytes()))
+        .collect();
         // The view in pixels, as egui rounds a callback's viewport.
         let px = |a: f32, b: f32| {
             let ppp = screen.pixels_per_point;
@@ -412,7 +569,7 @@ impl CallbackTrait for Frame {
         // view's paint key): compose.
         write_buffer(device, queue, &mut r.vertices, &vertices);
         write_buffer(device, queue, &mut r.line_vertices, &lines);
-        vec![r.compose(device, size, &content.quads, content.lines.len() as u32)]
+        vec![r.compose(device, size, content)]
     }
 
     fn paint(
@@ -435,86 +592,89 @@ impl CallbackTrait for Frame {
 }
 
 impl Resources {
-    /// Draws the background, the submaps and `line_vertices` line
-    /// vertices into the composed view (quad vertices: the view's, then the
-    /// submaps').
+    /// Draws the cache again if `content` says so, then the background,
+    /// the cache, the other submaps and the lines into the composed view.
+    /// Quad vertices: the view's, the cache's, `content.quads`', then the
+    /// cached submaps'.
     fn compose(
         &mut self,
         device: &wgpu::Device,
         size: [u32; 2],
-        quads: &[(u32, [[f32; 4]; 4])],
-        line_vertices: u32,
+        content: &Content,
     ) -> wgpu::CommandBuffer {
-        if self.composed.as_ref().is_none_or(|c| c.size != size) {
-            let texture = device.create_texture(&wgpu::TextureDescriptor {
-                label: Some("composed submaps"),
-                size: wgpu::Extent3d {
-                    width: size[0],
-                    height: size[1],
-                    depth_or_array_layers: 1,
-                },
-                mip_level_count: 1,
-                sample_count: 1,
-                dimension: wgpu::TextureDimension::D2,
-                format: self.target_format,
-                usage: wgpu::TextureUsages::RENDER_ATTACHMENT
-                    | wgpu::TextureUsages::TEXTURE_BINDING,
-                view_formats: &[],
-            });
-            let group = bind_group(device, &self.layout, &self.nearest, &texture);
-            self.composed = Some(Composed {
-                size,
-                texture,
-                group,
-            });
+        let format = self.target_format;
+        ensure_target(
+            device,
+            &mut self.composed,
+            size,
+            format,
+            &self.layout,
+            &self.nearest,
+        );
+        if let Some((cache_size, _)) = &content.rebuild {
+            ensure_target(
+                device,
+                &mut self.cache,
+                *cache_size,
+                format,
+                &self.layout,
+                &self.nearest,
+            );
         }
         let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("compose submaps"),
         });
-        if let (Some(composed), Some((buffer, _))) = (&self.composed, &self.vertices) {
-            let view = composed
-                .texture
-                .create_view(&wgpu::TextureViewDescriptor::default());
-            let grey = f64::from(BACKGROUND.r()) / 255.0;
-            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("compose submaps"),
-                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                    view: &view,
-                    depth_slice: None,
-                    resolve_target: None,
-                    ops: wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(wgpu::Color {
-                            r: grey,
-                            g: grey,
-                            b: grey,
-                            a: 1.0,
-                        }),
-                        store: wgpu::StoreOp::Store,
-                    },
-                })],
-                depth_stencil_attachment: None,
-                timestamp_writes: None,
-                occlusion_query_set: None,
-                multiview_mask: None,
-            });
+        let Some((buffer, _)) = &self.vertices else {
+            return encoder.finish();
+        };
+        let first_cached = 8 + 4 * content.quads.len() as u32;
+        if let (Some((_, quads)), Some(cache)) = (&content.rebuild, &self.cache) {
+            let mut pass = begin_pass(&mut encoder, &cache.texture, wgpu::Color::TRANSPARENT);
             pass.set_pipeline(&self.cells);
             pass.set_vertex_buffer(0, buffer.slice(..));
-            for (i, (id, _)) in quads.iter().enumerate() {
-                if let Some((_, _, group)) = self.textures.get(id) {
-                    pass.set_bind_group(0, group, &[]);
-                    let first = 4 * (i as u32 + 1);
-                    pass.draw(first..first + 4, 0..1);
-                }
-            }
-            if let Some((lines, _)) = &self.line_vertices
-                && line_vertices > 0
-            {
-                pass.set_pipeline(&self.lines);
-                pass.set_vertex_buffer(0, lines.slice(..));
-                pass.draw(0..line_vertices, 0..1);
+            self.draw_quads(&mut pass, quads, first_cached);
+        }
+        let Some(composed) = &self.composed else {
+            return encoder.finish();
+        };
+        let grey = f64::from(BACKGROUND.r()) / 255.0;
+        let background = wgpu::Color {
+            r: grey,
+            g: grey,
+            b: grey,
+            a: 1.0,
+        };
+        let mut pass = begin_pass(&mut encoder, &composed.texture, background);
+        pass.set_vertex_buffer(0, buffer.slice(..));
+        if let (Some(_), Some(cache)) = (&content.cache_quad, &self.cache) {
+            pass.set_pipeline(&self.cached);
+            pass.set_bind_group(0, &cache.group, &[]);
+            pass.draw(4..8, 0..1);
+        }
+        pass.set_pipeline(&self.cells);
+        self.draw_quads(&mut pass, &content.quads, 8);
+        let line_vertices = content.lines.len() as u32;
+        if let Some((lines, _)) = &self.line_vertices
+            && line_vertices > 0
+        {
+            pass.set_pipeline(&self.lines);
+            pass.set_vertex_buffer(0, lines.slice(..));
+            pass.draw(0..line_vertices, 0..1);
+        }
+        drop(pass);
+        encoder.finish()
+    }
+
+    /// Draws `quads`, whose vertices start at `first`, each with its
+    /// submap's texture.
+    fn draw_quads(&self, pass: &mut wgpu::RenderPass<'_>, quads: &[Quad], first: u32) {
+        for (i, (id, _)) in quads.iter().enumerate() {
+            if let Some((_, _, group)) = self.textures.get(id) {
+                pass.set_bind_group(0, group, &[]);
+                let start = first + 4 * i as u32;
+                pass.draw(start..start + 4, 0..1);
             }
         }
-        encoder.finish()
     }
 
     fn upload(
@@ -533,6 +693,66 @@ impl Resources {
             write_texture(queue, texture, size, data);
         }
     }
+}
+
+/// Makes `slot` a texture of `size` to draw into and sample (`sampler`),
+/// unless it is one.
+fn ensure_target(
+    device: &wgpu::Device,
+    slot: &mut Option<Target>,
+    size: [u32; 2],
+    format: wgpu::TextureFormat,
+    layout: &wgpu::BindGroupLayout,
+    sampler: &wgpu::Sampler,
+) {
+    if slot.as_ref().is_some_and(|t| t.size == size) {
+        return;
+    }
+    let texture = device.create_texture(&wgpu::TextureDescriptor {
+        label: Some("map layers"),
+        size: wgpu::Extent3d {
+            width: size[0],
+            height: size[1],
+            depth_or_array_layers: 1,
+        },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format,
+        usage: wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
+        view_formats: &[],
+    });
+    let group = bind_group(device, layout, sampler, &texture);
+    *slot = Some(Target {
+        size,
+        texture,
+        group,
+    });
+}
+
+/// A render pass into `texture`, cleared to `clear`.
+fn begin_pass<'a>(
+    encoder: &'a mut wgpu::CommandEncoder,
+    texture: &wgpu::Texture,
+    clear: wgpu::Color,
+) -> wgpu::RenderPass<'a> {
+    let view = texture.create_view(&wgpu::TextureViewDescriptor::default());
+    encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+        label: Some("map layers"),
+        color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+            view: &view,
+            depth_slice: None,
+            resolve_target: None,
+            ops: wgpu::Operations {
+                load: wgpu::LoadOp::Clear(clear),
+                store: wgpu::StoreOp::Store,
+            },
+        })],
+        depth_stencil_attachment: None,
+        timestamp_writes: None,
+        occlusion_query_set: None,
+        multiview_mask: None,
+    })
 }
 
 /// Writes `bytes` to the start of the vertex buffer in `slot`, which grows

@@ -6,6 +6,7 @@ use std::collections::HashMap;
 use egui::{Color32, Mesh, Pos2, Rect, Sense, Shape, Stroke, TextureHandle, TextureOptions, Vec2};
 
 use crate::model::{LiveMap, Submap, submap_corners, to_world};
+use crate::world_cache::Camera;
 
 /// Which layers are drawn.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -144,15 +145,18 @@ impl MapView {
         };
     }
 
+    /// World to screen for a view in `rect`.
+    fn camera(&self, rect: Rect) -> Camera {
+        Camera {
+            center: self.center,
+            scale: self.scale,
+            rotation: self.rotation,
+            origin: rect.center(),
+        }
+    }
+
     fn to_screen(&self, rect: Rect, p: [f64; 2]) -> Pos2 {
-        let (dx, dy) = (p[0] - self.center[0], p[1] - self.center[1]);
-        let (s, c) = self.rotation.sin_cos();
-        let (rx, ry) = (c * dx - s * dy, s * dx + c * dy);
-        let center = rect.center();
-        Pos2::new(
-            center.x + (rx * self.scale) as f32,
-            center.y - (ry * self.scale) as f32,
-        )
+        self.camera(rect).to_screen(p)
     }
 
     /// Screen displacement to world displacement.
@@ -233,6 +237,10 @@ impl MapView {
         self.layer_painter
             .paint(ui.ctx(), &painter, rect, content.as_ref());
         self.painted = Some(key);
+        if self.layer_painter.wants_content() {
+            self.painted = None;
+            ui.ctx().request_repaint();
+        }
         if self.layers.nodes {
             for (_, p) in nodes {
                 painter.circle_filled(
@@ -318,7 +326,11 @@ impl MapView {
                 stroke: Stroke::new(1.5, Color32::from_rgb(30, 110, 230)),
             });
         }
-        LayerContent { submaps, lines }
+        LayerContent {
+            submaps,
+            lines,
+            camera: self.camera(rect),
+        }
     }
 
     fn scale_bar(&self, painter: &egui::Painter, rect: Rect) {
@@ -366,6 +378,8 @@ pub struct LayerContent<'a> {
     pub submaps: Vec<(&'a Submap, [Pos2; 4])>,
     /// Loop closures, the trajectory.
     pub lines: Vec<Lines>,
+    /// World to screen, for a painter that caches in world space.
+    pub camera: Camera,
 }
 
 /// Draws the view's heavy layers: the background ([`BACKGROUND`]), the
@@ -385,6 +399,12 @@ pub trait LayerPainter {
 
     /// Forgets every texture (another session was opened).
     fn forget(&mut self);
+
+    /// Wants content next frame though nothing changes (to draw a cache
+    /// again at the view's resolution once a zoom has stopped).
+    fn wants_content(&self) -> bool {
+        false
+    }
 }
 
 /// The portable painter: egui textures and meshes.
@@ -548,5 +568,52 @@ mod tests {
         view.layers.trajectory = false;
         frame(&mut view, &map);
         assert_eq!(*calls.borrow(), [Some(2), None, None, Some(3), Some(0)]);
+    }
+
+    /// Records whether each paint had content; wants it again after its
+    /// first two.
+    struct Eager(Rc<RefCell<Vec<bool>>>);
+
+    impl LayerPainter for Eager {
+        fn paint(
+            &mut self,
+            _: &egui::Context,
+            _: &egui::Painter,
+            _: Rect,
+            layers: Option<&LayerContent<'_>>,
+        ) {
+            self.0.borrow_mut().push(layers.is_some());
+        }
+
+        fn forget(&mut self) {}
+
+        fn wants_content(&self) -> bool {
+            self.0.borrow().len() <= 2
+        }
+    }
+
+    #[test]
+    fn a_painter_that_wants_content_gets_it_next_frame_and_a_repaint() {
+        let calls = Rc::new(RefCell::new(Vec::new()));
+        let mut view = MapView::default();
+        view.set_layer_painter(Box::new(Eager(calls.clone())));
+        let mut map = LiveMap::default();
+        map.apply(node(0, 0.0));
+        let ctx = egui::Context::default();
+        let mut repaints = Vec::new();
+        for _ in 0..4 {
+            let mut out = ctx.run_ui(egui::RawInput::default(), |ui| {
+                view.show(ui, &map);
+            });
+            out.textures_delta.clear();
+            repaints.push(
+                out.viewport_output
+                    .values()
+                    .any(|v| v.repaint_delay.is_zero()),
+            );
+        }
+        assert_eq!(*calls.borrow(), [true, true, true, false]);
+        // egui answers a request with two passes; then it stops.
+        assert_eq!(repaints[1..], [true, true, false]);
     }
 }
