@@ -1,13 +1,14 @@
 // The web app's benchmark (prints figures; asserts nothing): maps a log on
 // a fresh release server, then in headless Chromium (WebGL2 on SwiftShader)
 // measures the time from navigation to the first map on screen and the
-// frame time of the finished session while the app repaints continuously,
-// still and while the map is dragged, at three window sizes, with and
-// without the page's SwiftShader workarounds (web/webgl2.js). A frame
-// takes at least 16.7 ms: the headless display runs at 60 Hz. For scale it also measures the page with no session
-// open and the floor of the browser itself: a bare WebGL2 canvas cleared
-// every frame, and blitted from a framebuffer as wgpu presents. Also prints
-// the bundle size. Usage: node tests/browser/bench.mjs [LOG], or
+// frame time of the finished session while the app repaints continuously:
+// still, while the map is dragged and while it is zoomed, at three window
+// sizes, with and without the page's SwiftShader workarounds
+// (web/webgl2.js). A frame takes at least 16.7 ms: the headless display
+// runs at 60 Hz. For scale it also measures the page with no session open
+// and the floor of the browser itself: a bare WebGL2 canvas cleared every
+// frame, and blitted from a framebuffer as wgpu presents. Also prints the
+// bundle size. Usage: node tests/browser/bench.mjs [LOG], or
 // node tests/browser/bench.mjs --session URL ID to measure a session a
 // running server has already mapped.
 import { statSync, readFileSync } from 'node:fs';
@@ -149,6 +150,14 @@ try {
         const panned = await state(page);
         await page.mouse.up();
         console.log(`${viewport.width}×${viewport.height} panning: frame ${panned.frame_ms.toFixed(1)} ms (${(1000 / panned.frame_ms).toFixed(1)} fps)`);
+        // Zooming in and out by the wheel.
+        const t1 = Date.now();
+        for (let i = 0; Date.now() - t1 < 4000; i++) {
+          await page.mouse.wheel(0, (Math.floor(i / 20) % 2 ? 1 : -1) * 30);
+          await page.waitForTimeout(10);
+        }
+        const zoomed = await state(page);
+        console.log(`${viewport.width}×${viewport.height} zooming: frame ${zoomed.frame_ms.toFixed(1)} ms (${(1000 / zoomed.frame_ms).toFixed(1)} fps)`);
       }
       await page.close();
     }
