@@ -476,12 +476,14 @@ impl GpuLayers {
                 .map(|(_, w)| world_cache::fit(w, view, bounds, texel, side, tolerance))
         };
         let found = fit(&self.cache, tolerance);
-        self.unsettled =
-            found == Some(Fit::Serves) && fit(&self.cache, world_cache::STILL) != Some(Fit::Serves);
+        let exact = fit(&self.cache, world_cache::STILL);
+        self.unsettled = found == Some(Fit::Serves) && exact != Some(Fit::Serves);
         if cached.is_empty() || found == Some(Fit::Serves) {
             return;
         }
-        let margin = if found == Some(Fit::Left) {
+        // A margin for a view that pans (left the cache at its texel), not
+        // for one that zooms out of it.
+        let margin = if exact == Some(Fit::Left) {
             CACHE_MARGIN
         } else {
             0.0
