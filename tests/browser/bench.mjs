@@ -137,27 +137,35 @@ try {
       s = await state(page);
       console.log(`${viewport.width}×${viewport.height} ${label}: frame ${s.frame_ms.toFixed(1)} ms (${(1000 / s.frame_ms).toFixed(1)} fps), UI ${s.ui_ms.toFixed(1)} ms; ${s.nodes_drawn} nodes, ${s.submaps_drawn} submaps`);
       if (!query) {
-        // Dragging the map: every frame composes the view again.
+        // Dragging the map, then zooming it by the wheel, 3 s each; the
+        // frame time is counted in the page (the app's own figure is a
+        // running average).
         const [mx, my, mw, mh] = s.rects.map;
         const [x0, y0] = [mx + mw / 2, my + mh / 2];
+        const during = async (act) => {
+          await page.evaluate(() => {
+            window.bench_frames = 0;
+            window.bench_t0 = performance.now();
+            const count = () => { window.bench_frames += 1; requestAnimationFrame(count); };
+            if (!window.bench_counting) { window.bench_counting = true; requestAnimationFrame(count); }
+          });
+          const t0 = Date.now();
+          for (let i = 1; Date.now() - t0 < 3000; i++) await act(i);
+          return page.evaluate(() => (performance.now() - window.bench_t0) / window.bench_frames);
+        };
         await page.mouse.move(x0, y0);
         await page.mouse.down();
-        const t0 = Date.now();
-        for (let i = 1; Date.now() - t0 < 4000; i++) {
+        const panned = await during(async (i) => {
           await page.mouse.move(x0 + 40 * Math.sin(i / 10), y0 + 40 * Math.cos(i / 10));
           await page.waitForTimeout(5);
-        }
-        const panned = await state(page);
+        });
         await page.mouse.up();
-        console.log(`${viewport.width}×${viewport.height} panning: frame ${panned.frame_ms.toFixed(1)} ms (${(1000 / panned.frame_ms).toFixed(1)} fps)`);
-        // Zooming in and out by the wheel.
-        const t1 = Date.now();
-        for (let i = 0; Date.now() - t1 < 4000; i++) {
-          await page.mouse.wheel(0, (Math.floor(i / 20) % 2 ? 1 : -1) * 30);
+        const zoomed = await during(async (i) => {
+          await page.mouse.wheel(0, (Math.floor(i / 15) % 2 ? 1 : -1) * 30);
           await page.waitForTimeout(10);
-        }
-        const zoomed = await state(page);
-        console.log(`${viewport.width}×${viewport.height} zooming: frame ${zoomed.frame_ms.toFixed(1)} ms (${(1000 / zoomed.frame_ms).toFixed(1)} fps)`);
+        });
+        const fps = (ms) => `${ms.toFixed(1)} ms (${(1000 / ms).toFixed(1)} fps)`;
+        console.log(`${viewport.width}×${viewport.height} dragging: frame ${fps(panned)}; zooming: frame ${fps(zoomed)}`);
       }
       await page.close();
     }
