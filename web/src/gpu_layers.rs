@@ -10,7 +10,10 @@
 //! layers are composed into a texture of the view only when a submap, a
 //! pose or the view changed: a still frame of a finished 7000-node session
 //! is one textured quad, however many submaps and loop closures overlap.
-//! Lines are WebGL's: one pixel wide.
+//! The finished submaps come into that composition from a cache of them in
+//! world space ([`crate::world_cache`] says where and when it is drawn), so
+//! a dragged or zoomed view draws them as one quad too; the active ones
+//! and the lines are drawn over it. Lines are WebGL's: one pixel wide.
 
 use std::collections::{HashMap, HashSet};
 use std::hash::{DefaultHasher, Hash, Hasher};
