@@ -297,7 +297,7 @@ impl App {
     }
 
     /// The colour the canvas is cleared to: the panels' (which are not
-    /// filled, see [`unfilled_panel`]).
+    /// filled, see `unfilled_panel`).
     pub fn clear_color(&self, visuals: &egui::Visuals) -> Color32 {
         visuals.panel_fill
     }

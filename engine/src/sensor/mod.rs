@@ -1,6 +1,6 @@
 //! What sensors deliver, and the first processing of range data.
 //!
-//! - [`messages`] — scan, IMU, odometry and transform messages as the log
+//! - `messages` — scan, IMU, odometry and transform messages as the log
 //!   readers produce them;
 //! - [`range_data`] — a scan turned into points (returns) and no-return rays
 //!   (misses) in some frame;
