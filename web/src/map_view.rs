@@ -159,13 +159,6 @@ impl MapView {
         self.camera(rect).to_screen(p)
     }
 
-    /// Screen displacement to world displacement.
-    fn to_world_delta(&self, d: Vec2) -> [f64; 2] {
-        let (x, y) = (f64::from(d.x) / self.scale, -f64::from(d.y) / self.scale);
-        let (s, c) = self.rotation.sin_cos();
-        [c * x + s * y, -s * x + c * y]
-    }
-
     fn fit(&mut self, map: &LiveMap, rect: Rect) {
         if let Some((lo, hi)) = map.bounds() {
             self.center = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0];
@@ -178,7 +171,9 @@ impl MapView {
 
     fn interact(&mut self, ui: &egui::Ui, response: &egui::Response) {
         if response.dragged() {
-            let d = self.to_world_delta(response.drag_delta());
+            let d = self
+                .camera(response.rect)
+                .world_delta(response.drag_delta());
             if ui.input(|i| i.modifiers.shift) {
                 self.rotation += f64::from(response.drag_delta().x) * 0.01;
             } else {
@@ -500,8 +495,10 @@ mod tests {
 
     use super::*;
 
-    /// Records, per paint, whether it was given content and how many lines.
-    struct Recorder(Rc<RefCell<Vec<Option<usize>>>>);
+    /// Records, per paint, whether it was given content and how many line
+    /// points; wants content again while it has painted `wants_for` times
+    /// or fewer.
+    struct Recorder(Rc<RefCell<Vec<Option<usize>>>>, usize);
 
     impl LayerPainter for Recorder {
         fn paint(
@@ -516,6 +513,10 @@ mod tests {
         }
 
         fn forget(&mut self) {}
+
+        fn wants_content(&self) -> bool {
+            self.0.borrow().len() <= self.1
+        }
     }
 
     fn node(n: u32, x: f64) -> Frame {
@@ -541,7 +542,7 @@ mod tests {
     fn the_painter_is_given_content_only_when_the_map_or_the_view_changed() {
         let calls = Rc::new(RefCell::new(Vec::new()));
         let mut view = MapView::default();
-        view.set_layer_painter(Box::new(Recorder(calls.clone())));
+        view.set_layer_painter(Box::new(Recorder(calls.clone(), 0)));
         let mut map = LiveMap::default();
         map.apply(node(0, 0.0));
         map.apply(node(1, 1.0));
@@ -570,33 +571,11 @@ mod tests {
         assert_eq!(*calls.borrow(), [Some(2), None, None, Some(3), Some(0)]);
     }
 
-    /// Records whether each paint had content; wants it again after its
-    /// first two.
-    struct Eager(Rc<RefCell<Vec<bool>>>);
-
-    impl LayerPainter for Eager {
-        fn paint(
-            &mut self,
-            _: &egui::Context,
-            _: &egui::Painter,
-            _: Rect,
-            layers: Option<&LayerContent<'_>>,
-        ) {
-            self.0.borrow_mut().push(layers.is_some());
-        }
-
-        fn forget(&mut self) {}
-
-        fn wants_content(&self) -> bool {
-            self.0.borrow().len() <= 2
-        }
-    }
-
     #[test]
     fn a_painter_that_wants_content_gets_it_next_frame_and_a_repaint() {
         let calls = Rc::new(RefCell::new(Vec::new()));
         let mut view = MapView::default();
-        view.set_layer_painter(Box::new(Eager(calls.clone())));
+        view.set_layer_painter(Box::new(Recorder(calls.clone(), 2)));
         let mut map = LiveMap::default();
         map.apply(node(0, 0.0));
         let ctx = egui::Context::default();
@@ -612,7 +591,8 @@ mod tests {
                     .any(|v| v.repaint_delay.is_zero()),
             );
         }
-        assert_eq!(*calls.borrow(), [true, true, true, false]);
+        let given: Vec<bool> = calls.borrow().iter().map(Option::is_some).collect();
+        assert_eq!(given, [true, true, true, false]);
         // egui answers a request with two passes; then it stops.
         assert_eq!(repaints[1..], [true, true, false]);
     }

@@ -11,7 +11,7 @@
 //! as a drag goes on) or its texels are off the screen's pixels by more
 //! than a quarter (then tight, as a zoom goes on).
 
-use egui::{Pos2, Rect};
+use egui::{Pos2, Rect, Vec2};
 
 /// World (m) to screen (points): the view's centre, scale and rotation.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -40,13 +40,15 @@ impl Camera {
 
     /// The world point under a screen point.
     pub fn to_world(&self, q: Pos2) -> [f64; 2] {
-        let rx = f64::from(q.x - self.origin.x) / self.scale;
-        let ry = -f64::from(q.y - self.origin.y) / self.scale;
+        let d = self.world_delta(q - self.origin);
+        [self.center[0] + d[0], self.center[1] + d[1]]
+    }
+
+    /// A screen displacement (points) as a world displacement (m).
+    pub fn world_delta(&self, d: Vec2) -> [f64; 2] {
+        let (x, y) = (f64::from(d.x) / self.scale, -f64::from(d.y) / self.scale);
         let (s, c) = self.rotation.sin_cos();
-        [
-            self.center[0] + c * rx + s * ry,
-            self.center[1] - s * rx + c * ry,
-        ]
+        [c * x + s * y, -s * x + c * y]
     }
 
     /// The world box around what `rect` shows.
