@@ -91,6 +91,9 @@ pub struct Fuser {
     control_odom: Option<(i64, Rigid2)>,
     /// Last odometry pose a scan carried.
     scan_odometry: Option<Rigid2>,
+    /// While the scan-carried odometry repeats itself (a stall), the
+    /// filter's pose at the reading where it last changed.
+    stall_origin: Option<Rigid2>,
     /// The filter's pose is relative to this one (see [`Ukf::rebase`]).
     anchor: Rigid2,
     /// Whether an odometry message has set the odometry noise.
@@ -123,6 +126,7 @@ impl Fuser {
             anchor: Rigid2::identity(),
             odometry_noise_set: false,
             scan_odometry: None,
+            stall_origin: None,
             absolute: false,
         }
     }
@@ -199,6 +203,8 @@ impl Fuser {
     /// rate is far worse than a differential drive's, and differencing poses
     /// would add the stamps' jitter); otherwise its pose is differenced.
     pub fn add_odometry(&mut self, time_ns: i64, odom: &Odometry) -> Option<UpdateDiagnostics> {
+        // Odometry messages of their own: no scan-carried stall to mend.
+        self.stall_origin = None;
         let (vv, ww) = (odom.twist_covariance[0], odom.twist_covariance[35]);
         let (v, w) = (odom.linear_velocity.x, odom.angular_velocity.z);
         let declared = vv > 0.0 && ww > 0.0 && vv.is_finite() && ww.is_finite();
@@ -218,9 +224,11 @@ impl Fuser {
     ///
     /// The same pose as the previous scan's says nothing — the robot
     /// stands, or the odometry lags (see `Extrapolator`) — and is skipped:
-    /// the filter's rates carry the prediction on, and a catch-up is spread
-    /// over the time since the odometry last changed rather than put on top
-    /// of what the matched poses already followed.
+    /// the filter's rates carry the prediction on. When the odometry
+    /// drives the filter, its catch-up is composed onto the filter's pose
+    /// where the odometry last changed, as the extrapolator does: what the
+    /// filter extrapolated (and the scan matcher followed: along a corridor
+    /// the scans hardly correct it) is replaced, not added to or left short.
     pub fn add_odometry_pose(&mut self, time_ns: i64, pose: Pose2) -> Option<UpdateDiagnostics> {
         let reading = Rigid2::from(pose);
         let repeated = self
@@ -228,6 +236,12 @@ impl Fuser {
             .replace(reading)
             .is_some_and(|last| same_pose(&last, &reading));
         if repeated {
+            let since_change = self
+                .control_odom
+                .is_some_and(|(t, _)| self.time_ns == Some(t));
+            if self.stall_origin.is_none() && since_change && self.gyro_at(time_ns).is_none() {
+                self.stall_origin = Some(self.pose().into());
+            }
             return None;
         }
         self.add_odometry_measurement(time_ns, pose, None)
@@ -308,13 +322,25 @@ impl Fuser {
         // The part of the interval the filter has already predicted (with
         // the previous rates) is left out.
         let from = self.time_ns.map_or(t1, |t| t.max(t1));
-        let left = (time_ns - from) as f64 / dt_ns as f64;
-        let (dx, dy, dtheta) = xyt(&(p1.inverse() * current));
+        let dt = dt_ns as f64 * 1e-9;
+        let (dt, increment) = match self.stall_origin.take() {
+            // After a stall: from where the filter has got to, to where the
+            // odometry says the stall's start has got to.
+            Some(origin) => {
+                let (dx, dy, dtheta) =
+                    xyt(&(Rigid2::from(self.pose()).inverse() * origin * (p1.inverse() * current)));
+                ((time_ns - from) as f64 * 1e-9, [dx, dy, dtheta])
+            }
+            None => {
+                let left = (time_ns - from) as f64 / dt_ns as f64;
+                let (dx, dy, dtheta) = xyt(&(p1.inverse() * current));
+                (dt * left, [dx * left, dy * left, dtheta * left])
+            }
+        };
         if let Estimator::Filter(f) = &mut self.estimator
-            && left > 0.0
+            && time_ns > from
         {
-            let dt = dt_ns as f64 * 1e-9;
-            f.predict_odometry(dt * left, [dx * left, dy * left, dtheta * left], measured);
+            f.predict_odometry(dt, increment, measured);
             self.time_ns = Some(time_ns);
         }
         self.rebase_unless_absolute();
@@ -599,6 +625,46 @@ mod without_gyro {
             assert!(err < 0.1, "{kind:?}: {p:?} vs {truth:?}");
             assert!(
                 normalize_angle(p.theta - truth.theta).abs() < 0.02,
+                "{kind:?}: {p:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_catch_up_after_a_stall_the_scans_could_not_correct_lands_where_the_odometry_says() {
+        // At 0.5 m/s the odometry stands for 0.8 s while the robot speeds
+        // up to 1 m/s; the scan matcher (along a corridor) follows the
+        // filter's prior. At 2 s the odometry catches up with the robot.
+        for kind in [FilterKind::Ukf, FilterKind::Aukf] {
+            let mut f = Fuser::new(kind, &UkfConfig::default());
+            let ms = |m: i64| m * 1_000_000;
+            let at = |x: f64| Pose2 {
+                x,
+                y: 0.0,
+                theta: 0.0,
+            };
+            let truth = |t: i64| match t {
+                ..=1000 => 0.5e-3 * t as f64,
+                _ => 0.5 + 1e-3 * (t - 1000) as f64,
+            };
+            f.set_pose(0, &Rigid2::from(at(0.0)));
+            for t in (0..=2000).step_by(200) {
+                let stalled = (1200..2000).contains(&t);
+                f.add_odometry_pose(ms(t), at(truth(if stalled { 1000 } else { t })));
+                let matched = if t > 1000 {
+                    f.pose_at(ms(t))
+                } else {
+                    at(truth(t))
+                };
+                if t < 2000 {
+                    f.add_pose(ms(t), &Rigid2::from(matched));
+                }
+            }
+            let p = f.pose();
+            // Spread over the stall on top of the lagging prior, the 1 m
+            // catch-up would leave it 0.4 m short.
+            assert!(
+                (p.x - 1.5).abs() < 0.02 && p.y.abs() < 0.01,
                 "{kind:?}: {p:?}"
             );
         }
