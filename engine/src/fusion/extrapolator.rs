@@ -14,17 +14,10 @@
 //! increment is composed onto the matched pose of the scan where it last
 //! changed — not onto the last one, which would count the turn the scan
 //! matcher already followed twice.
-//!
-//! The B21's position also lags on its own: it stands for up to 0.9 s at
-//! 1 m/s while the heading still turns, then jumps. So the position and the
-//! heading are anchored apart: while the odometry's position stands but its
-//! heading turns, the heading follows the odometry and the position the
-//! matched velocity, and the position's catch-up is composed onto the scan
-//! where the position last changed.
 
 use std::collections::VecDeque;
 
-use super::odometry_buffer::{same_pose, same_position};
+use super::odometry_buffer::same_pose;
 use super::{MotionModel, OdometryBuffer};
 use crate::geometry::{Rigid2, rigid, xyt};
 use crate::sensor::{Imu, Odometry, Pose2};
@@ -43,8 +36,6 @@ pub struct Extrapolator {
     /// Time, matched pose and odometry reading of the scan where the
     /// odometry last changed.
     anchor: Option<(i64, Rigid2, Rigid2)>,
-    /// The same for the scan where the odometry's position last changed.
-    position_anchor: Option<(i64, Rigid2, Rigid2)>,
     /// Gyro yaw rate samples (time, ω_z).
     gyro: VecDeque<(i64, f64)>,
 }
@@ -117,13 +108,6 @@ impl MotionModel for Extrapolator {
         {
             self.anchor = Some((time_ns, *pose, reading));
         }
-        if let Some(reading) = self.odometry.at(time_ns)
-            && !self
-                .position_anchor
-                .is_some_and(|(_, _, a)| same_position(&a, &reading))
-        {
-            self.position_anchor = Some((time_ns, *pose, reading));
-        }
         self.odometry.trim_before(time_ns - 1_000_000_000);
     }
 
@@ -131,7 +115,18 @@ impl MotionModel for Extrapolator {
         let Some(&(t1, p1)) = self.poses.back() else {
             return Rigid2::identity();
         };
-        let from_velocity = || {
+        // The reading at the anchor as the buffer knows it now (odometry
+        // that came since refines an extrapolated one), else as it was; no
+        // odometry yet at the last matched pose: it may have come since.
+        let anchor = match self.anchor {
+            Some((t, pose, reading)) => Some((pose, self.odometry.at(t).unwrap_or(reading))),
+            None => self.odometry.at(t1).map(|reading| (p1, reading)),
+        };
+        let from_odometry = match (anchor, self.odometry.at(time_ns)) {
+            (Some((pose, a)), Some(b)) if !same_pose(&a, &b) => Some(pose * (a.inverse() * b)),
+            _ => None,
+        };
+        let predicted = from_odometry.unwrap_or_else(|| {
             // The velocity is measured over at least as long as it is
             // extrapolated, and never extrapolated past the motion it was
             // measured from: a log written in bursts (intel after each gap)
@@ -153,28 +148,7 @@ impl MotionModel for Extrapolator {
                 _ => Rigid2::identity(),
             };
             p1 * delta
-        };
-        // The reading at an anchor as the buffer knows it now (odometry
-        // that came since refines an extrapolated one), else as it was; no
-        // odometry yet at the last matched pose: it may have come since.
-        let refined = |anchor: Option<(i64, Rigid2, Rigid2)>| match anchor {
-            Some((t, pose, reading)) => Some((pose, self.odometry.at(t).unwrap_or(reading))),
-            None => self.odometry.at(t1).map(|reading| (p1, reading)),
-        };
-        let now = self.odometry.at(time_ns);
-        let predicted = match (refined(self.anchor), now) {
-            (Some((pose, a)), Some(b)) if !same_pose(&a, &b) => {
-                let odometry = pose * (a.inverse() * b);
-                let position = match refined(self.position_anchor) {
-                    Some((pose, a)) if !same_position(&a, &b) => {
-                        (pose * (a.inverse() * b)).translation
-                    }
-                    _ => from_velocity().translation,
-                };
-                Rigid2::from_parts(position, odometry.rotation)
-            }
-            _ => from_velocity(),
-        };
+        });
         match self.gyro_yaw(t1, time_ns) {
             // The gyro's rotation since the last matched pose.
             Some(yaw) => {
@@ -287,42 +261,5 @@ mod tests {
         let (_, _, theta) = xyt(&e.predict(ms(1400)));
         // Composed onto the last matched pose, the catch-up would give 2.4.
         assert!((theta - 1.4).abs() < 1e-9, "{theta}");
-    }
-
-    #[test]
-    fn a_lagging_position_is_carried_at_the_matched_velocity() {
-        // mit-csail's B21 at 1 m/s along x: the odometry's position stands
-        // for 0.8 s while its heading turns 0.1 rad/s, then jumps to where
-        // the robot is.
-        let mut e = Extrapolator::new();
-        let ms = |m: i64| m * 1_000_000;
-        let odom = |x: f64, theta: f64| Pose2 { x, y: 0.0, theta };
-        for t in [0, 200] {
-            e.add_odometry_pose(ms(t), odom(t as f64 * 1e-3, 0.0));
-            e.add_pose(ms(t), &rigid(t as f64 * 1e-3, 0.0, 0.0));
-        }
-        for t in [400, 600, 800, 1000] {
-            let theta = (t - 200) as f64 * 1e-4;
-            e.add_odometry_pose(ms(t), odom(0.2, theta));
-            let (x, y, th) = xyt(&e.predict(ms(t)));
-            // The heading from the odometry, the position from the matched
-            // velocity (the odometry alone would leave it at 0.2).
-            assert!((th - theta).abs() < 1e-9, "{t}: {th}");
-            assert!(
-                (x - t as f64 * 1e-3).abs() < 0.02 && y.abs() < 0.01,
-                "{t}: {x} {y}"
-            );
-            // The scan matcher follows the robot.
-            e.add_pose(ms(t), &rigid(t as f64 * 1e-3, 0.0, theta));
-        }
-        e.add_odometry_pose(ms(1200), odom(1.2, 0.1));
-        let (x, _, th) = xyt(&e.predict(ms(1200)));
-        // Composed onto the last matched pose, the 1 m catch-up would give
-        // x = 2.0: it is composed onto the scan where the position last
-        // changed.
-        assert!(
-            (x - 1.2).abs() < 1e-9 && (th - 0.1).abs() < 1e-9,
-            "{x} {th}"
-        );
     }
 }

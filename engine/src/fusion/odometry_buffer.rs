@@ -70,12 +70,6 @@ pub(crate) fn same_pose(a: &Rigid2, b: &Rigid2) -> bool {
     dx.abs().max(dy.abs()).max(dtheta.abs()) < 1e-9
 }
 
-/// Whether two odometry poses are at the same position, whatever their
-/// headings.
-pub(crate) fn same_position(a: &Rigid2, b: &Rigid2) -> bool {
-    (a.translation.vector - b.translation.vector).amax() < 1e-9
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
