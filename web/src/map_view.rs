@@ -538,6 +538,16 @@ mod tests {
         }
     }
 
+    /// One frame of the view, headless.
+    fn run_frame(ctx: &egui::Context, view: &mut MapView, map: &LiveMap) -> egui::FullOutput {
+        let mut out = ctx.run_ui(egui::RawInput::default(), |ui| {
+            view.show(ui, map);
+        });
+        // The font atlas, which no renderer takes here.
+        out.textures_delta.clear();
+        out
+    }
+
     #[test]
     fn the_painter_is_given_content_only_when_the_map_or_the_view_changed() {
         let calls = Rc::new(RefCell::new(Vec::new()));
@@ -547,15 +557,8 @@ mod tests {
         map.apply(node(0, 0.0));
         map.apply(node(1, 1.0));
         let ctx = egui::Context::default();
-        let frame = |view: &mut MapView, map: &LiveMap| {
-            let mut out = ctx.run_ui(egui::RawInput::default(), |ui| {
-                view.show(ui, map);
-            });
-            // The font atlas, which no renderer takes here.
-            out.textures_delta.clear();
-        };
-        frame(&mut view, &map);
-        frame(&mut view, &map);
+        run_frame(&ctx, &mut view, &map);
+        run_frame(&ctx, &mut view, &map);
         // Filter and progress frames do not change the map.
         map.apply(Frame::Progress {
             percent: None,
@@ -563,11 +566,11 @@ mod tests {
             scans: 2,
             realtime_factor: 1.0,
         });
-        frame(&mut view, &map);
+        run_frame(&ctx, &mut view, &map);
         map.apply(node(2, 2.0));
-        frame(&mut view, &map);
+        run_frame(&ctx, &mut view, &map);
         view.layers.trajectory = false;
-        frame(&mut view, &map);
+        run_frame(&ctx, &mut view, &map);
         assert_eq!(*calls.borrow(), [Some(2), None, None, Some(3), Some(0)]);
     }
 
@@ -581,10 +584,7 @@ mod tests {
         let ctx = egui::Context::default();
         let mut repaints = Vec::new();
         for _ in 0..4 {
-            let mut out = ctx.run_ui(egui::RawInput::default(), |ui| {
-                view.show(ui, &map);
-            });
-            out.textures_delta.clear();
+            let out = run_frame(&ctx, &mut view, &map);
             repaints.push(
                 out.viewport_output
                     .values()
