@@ -23,7 +23,7 @@
 
 use std::collections::HashMap;
 
-use nalgebra::Point2;
+use nalgebra::{Matrix3, Point2, Vector2, Vector3};
 
 use crate::geometry::Rigid2;
 use crate::grid::{MAX_PROBABILITY, ProbabilityGrid};
@@ -38,6 +38,11 @@ pub enum Resampling {
     Systematic,
     /// The `target_points` heaviest centroids.
     TopK,
+    /// Geometric-stability (covariance) sampling, Gelfand et al. 2003:
+    /// centroids chosen so that the pose's translation and rotation stay
+    /// constrained alike — the points a 30 % cut can least spare (a
+    /// corridor's end walls, far walls seen at a slant) go last.
+    Stability,
 }
 
 /// Weighted voxel filter parameters.
@@ -242,6 +247,7 @@ pub fn weighted_voxel_filter(
     let voxels = centroids.len();
     let spacing = angular_spacing(points);
     let mut unknown = Vec::with_capacity(voxels);
+    let mut normals = Vec::with_capacity(voxels);
     let weights: Vec<f64> = centroids
         .iter()
         .enumerate()
@@ -252,12 +258,13 @@ pub fn weighted_voxel_filter(
             // its range (a far wall's returns are further apart than any
             // voxel neighbourhood, and they fix the heading best).
             let reach = 2.0 * cfg.voxel_size.max(c.coords.norm() * spacing);
-            let neighbours = [i.checked_sub(1), Some(i + 1)]
-                .into_iter()
-                .flatten()
-                .filter_map(|j| centroids.get(j))
-                .filter(|n| (*n - c).norm() <= reach)
-                .count();
+            let within = |j: Option<usize>| {
+                j.and_then(|j| centroids.get(j))
+                    .filter(|n| (*n - c).norm() <= reach)
+            };
+            let (before, after) = (within(i.checked_sub(1)), within(Some(i + 1)));
+            let neighbours = usize::from(before.is_some()) + usize::from(after.is_some());
+            normals.push(surface_normal(c, before, after));
             let support =
                 ((own + neighbours).min(cfg.support_points)) as f64 / cfg.support_points as f64;
             let probability =
@@ -266,7 +273,7 @@ pub fn weighted_voxel_filter(
             redundancy(probability, cfg.redundancy_floor) * support
         })
         .collect();
-    let kept = screen(&weights, cfg);
+    let kept = screen(&weights, &centroids, &normals, cfg);
     let unknown_kept = kept.iter().filter(|&&i| unknown[i]).count();
     let sum: f64 = kept.iter().map(|&i| weights[i]).sum();
     let result = WeightedPoints {
@@ -287,7 +294,12 @@ pub fn weighted_voxel_filter(
 }
 
 /// Indices (ascending) of the centroids that survive screening.
-fn screen(weights: &[f64], cfg: &WeightedVoxelConfig) -> Vec<usize> {
+fn screen(
+    weights: &[f64],
+    centroids: &[Point2<f64>],
+    normals: &[Vector2<f64>],
+    cfg: &WeightedVoxelConfig,
+) -> Vec<usize> {
     let n = weights.len();
     let floor = cfg.min_points.min(n);
     let mean = weights.iter().sum::<f64>() / n.max(1) as f64;
@@ -298,6 +310,7 @@ fn screen(weights: &[f64], cfg: &WeightedVoxelConfig) -> Vec<usize> {
         kept = match cfg.resampling {
             Resampling::TopK => heaviest(&kept, weights, cfg.target_points),
             Resampling::Systematic => systematic(&kept, weights, cfg.target_points),
+            Resampling::Stability => stable(&kept, centroids, normals, cfg.target_points),
         };
     }
     if kept.len() < floor {
@@ -305,6 +318,90 @@ fn screen(weights: &[f64], cfg: &WeightedVoxelConfig) -> Vec<usize> {
         kept = heaviest(&all, weights, floor);
     }
     kept
+}
+
+/// The surface normal at `c` from its neighbours in beam order (the
+/// perpendicular of the chord through them), or the beam's direction back
+/// to the sensor for a lone return.
+fn surface_normal(
+    c: &Point2<f64>,
+    before: Option<&Point2<f64>>,
+    after: Option<&Point2<f64>>,
+) -> Vector2<f64> {
+    let chord = match (before, after) {
+        (Some(a), Some(b)) => b - a,
+        (Some(a), None) => c - a,
+        (None, Some(b)) => b - c,
+        (None, None) => Vector2::zeros(),
+    };
+    let normal = Vector2::new(-chord.y, chord.x);
+    let fallback = -c.coords;
+    let n = if normal.norm() > 1e-9 {
+        normal
+    } else {
+        fallback
+    };
+    n.try_normalize(1e-12).unwrap_or_else(Vector2::x)
+}
+
+/// Covariance sampling (Gelfand, Ikemoto, Rusinkiewicz, Levoy 2003): each
+/// point constrains the pose along `[n, (p × n) / L]` (its normal and the
+/// torque about the sensor, `L` the mean range making radians comparable
+/// to metres). The constraint covariance's eigenvectors are its directions;
+/// points are taken in turn for the direction constrained least so far, the
+/// one constraining it most first. Returns `k` of `candidates`, ascending.
+fn stable(
+    candidates: &[usize],
+    centroids: &[Point2<f64>],
+    normals: &[Vector2<f64>],
+    k: usize,
+) -> Vec<usize> {
+    let length = candidates
+        .iter()
+        .map(|&i| centroids[i].coords.norm())
+        .sum::<f64>()
+        / candidates.len().max(1) as f64;
+    let constraint = |i: usize| {
+        let (p, n) = (centroids[i], normals[i]);
+        Vector3::new(n.x, n.y, (p.x * n.y - p.y * n.x) / length.max(1e-9))
+    };
+    let vs: Vec<Vector3<f64>> = candidates.iter().map(|&i| constraint(i)).collect();
+    let cov = vs
+        .iter()
+        .fold(Matrix3::zeros(), |m, v| m + v * v.transpose());
+    let axes = nalgebra::SymmetricEigen::new(cov).eigenvectors;
+    // Per direction, candidates by how much they constrain it, most first.
+    let queues: Vec<Vec<usize>> = (0..3)
+        .map(|d| {
+            let axis = axes.column(d);
+            let mut order: Vec<usize> = (0..vs.len()).collect();
+            order.sort_by(|&a, &b| {
+                let (ca, cb) = (vs[a].dot(&axis).abs(), vs[b].dot(&axis).abs());
+                cb.total_cmp(&ca).then(a.cmp(&b))
+            });
+            order
+        })
+        .collect();
+    let mut taken = vec![false; vs.len()];
+    let mut heads = [0usize; 3];
+    let mut totals = [0.0f64; 3];
+    let mut out = Vec::with_capacity(k);
+    while out.len() < k.min(vs.len()) {
+        let d = (0..3)
+            .min_by(|&a, &b| totals[a].total_cmp(&totals[b]))
+            .unwrap_or(0);
+        while taken[queues[d][heads[d]]] {
+            heads[d] += 1;
+        }
+        let j = queues[d][heads[d]];
+        taken[j] = true;
+        for (e, total) in totals.iter_mut().enumerate() {
+            *total += vs[j].dot(&axes.column(e)).powi(2);
+        }
+        out.push(candidates[j]);
+    }
+    out.sort_unstable();
+    out
 }
 
 /// The `k` heaviest of `candidates`, ascending by index (ties keep the
@@ -433,14 +530,26 @@ mod tests {
     #[test]
     fn screening_hits_the_target_and_respects_the_floor() {
         let weights: Vec<f64> = (0..1000).map(|i| 1.0 + (i % 7) as f64).collect();
-        for resampling in [Resampling::Systematic, Resampling::TopK] {
+        // A circle of centroids, so every one has a normal.
+        let centroids: Vec<Point2<f64>> = (0..1000)
+            .map(|i| {
+                let a = i as f64 * std::f64::consts::TAU / 1000.0;
+                Point2::new(3.0 * a.cos(), 3.0 * a.sin())
+            })
+            .collect();
+        let normals: Vec<Vector2<f64>> = centroids.iter().map(|c| -c.coords / 3.0).collect();
+        for resampling in [
+            Resampling::Systematic,
+            Resampling::TopK,
+            Resampling::Stability,
+        ] {
             let c = WeightedVoxelConfig {
                 target_points: 100,
                 min_points: 60,
                 resampling,
                 ..cfg()
             };
-            let kept = screen(&weights, &c);
+            let kept = screen(&weights, &centroids, &normals, &c);
             assert!(
                 kept.len() <= 100 && kept.len() >= 60,
                 "{resampling:?}: {}",
@@ -455,7 +564,44 @@ mod tests {
             min_points: 50,
             ..cfg()
         };
-        assert_eq!(screen(&w, &c).len(), 50);
+        assert_eq!(screen(&w, &centroids[..300], &normals[..300], &c).len(), 50);
+    }
+
+    #[test]
+    fn stability_sampling_keeps_what_fixes_the_pose_along_a_corridor() {
+        // A corridor 2 m wide along x, sampled every 1 cm: its side walls
+        // (200 voxels each) fix y and the heading, only its end wall at
+        // x = 5 (40 voxels) fixes x. Cut to 100 of the 440 centroids.
+        let side = |y: f64| (0..1000).map(move |i| Point2::new(-5.0 + 0.01 * i as f64, y));
+        let end = (0..200).map(|i| Point2::new(5.0, -1.0 + 0.01 * i as f64));
+        let scan: Vec<Point2<f64>> = side(-1.0).chain(end).chain(side(1.0).rev()).collect();
+        let on_end_wall = |kept: &WeightedPoints| {
+            kept.points
+                .iter()
+                .filter(|p| p.x > 4.99 && p.y.abs() < 0.99)
+                .count()
+        };
+        let kept = |resampling| {
+            let c = WeightedVoxelConfig {
+                target_points: 100,
+                min_points: 50,
+                support_points: 1,
+                resampling,
+                ..cfg()
+            };
+            weighted_voxel_filter(&scan, None, &Rigid2::identity(), &c).0
+        };
+        let (systematic, stable) = (kept(Resampling::Systematic), kept(Resampling::Stability));
+        assert_eq!(stable.voxels, 440);
+        assert_eq!(stable.points.len(), 100);
+        // Systematic resampling keeps the end wall in proportion (10 of
+        // 40); covariance sampling keeps all of it, the side walls' points
+        // being the ones to spare.
+        let (a, b) = (on_end_wall(&systematic), on_end_wall(&stable));
+        assert!(
+            a <= 12 && b >= 36,
+            "end-wall centroids kept: {a} systematic, {b} stable"
+        );
     }
 
     #[test]
