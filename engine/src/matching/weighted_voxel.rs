@@ -246,25 +246,27 @@ pub fn weighted_voxel_filter(
         voxelize(points, cfg.voxel_size).into_iter().unzip();
     let voxels = centroids.len();
     let spacing = angular_spacing(points);
+    // Neighbours are the centroids before and after in beam order within
+    // reach of one: two voxels, or two beam spacings at its range (a far
+    // wall's returns are further apart than any voxel neighbourhood, and
+    // they fix the heading best).
+    let neighbours = |i: usize| {
+        let c = centroids[i];
+        let reach = 2.0 * cfg.voxel_size.max(c.coords.norm() * spacing);
+        let within = |j: Option<usize>| {
+            j.and_then(|j| centroids.get(j))
+                .filter(|n| (*n - c).norm() <= reach)
+        };
+        (within(i.checked_sub(1)), within(Some(i + 1)))
+    };
     let mut unknown = Vec::with_capacity(voxels);
-    let mut normals = Vec::with_capacity(voxels);
     let weights: Vec<f64> = centroids
         .iter()
         .enumerate()
         .map(|(i, c)| {
             let own = counts[i];
-            // Neighbours are the centroids before and after in beam order
-            // within reach of this one: two voxels, or two beam spacings at
-            // its range (a far wall's returns are further apart than any
-            // voxel neighbourhood, and they fix the heading best).
-            let reach = 2.0 * cfg.voxel_size.max(c.coords.norm() * spacing);
-            let within = |j: Option<usize>| {
-                j.and_then(|j| centroids.get(j))
-                    .filter(|n| (*n - c).norm() <= reach)
-            };
-            let (before, after) = (within(i.checked_sub(1)), within(Some(i + 1)));
+            let (before, after) = neighbours(i);
             let neighbours = usize::from(before.is_some()) + usize::from(after.is_some());
-            normals.push(surface_normal(c, before, after));
             let support =
                 ((own + neighbours).min(cfg.support_points)) as f64 / cfg.support_points as f64;
             let probability =
@@ -273,7 +275,12 @@ pub fn weighted_voxel_filter(
             redundancy(probability, cfg.redundancy_floor) * support
         })
         .collect();
-    let kept = screen(&weights, &centroids, &normals, cfg);
+    // Normals only for the screening that reads them.
+    let normal = |i: usize| {
+        let (before, after) = neighbours(i);
+        surface_normal(&centroids[i], before, after)
+    };
+    let kept = screen(&weights, &centroids, normal, cfg);
     let unknown_kept = kept.iter().filter(|&&i| unknown[i]).count();
     let sum: f64 = kept.iter().map(|&i| weights[i]).sum();
     let result = WeightedPoints {
@@ -294,10 +301,11 @@ pub fn weighted_voxel_filter(
 }
 
 /// Indices (ascending) of the centroids that survive screening.
+/// `normal` gives a centroid's surface normal (stability sampling only).
 fn screen(
     weights: &[f64],
     centroids: &[Point2<f64>],
-    normals: &[Vector2<f64>],
+    normal: impl Fn(usize) -> Vector2<f64>,
     cfg: &WeightedVoxelConfig,
 ) -> Vec<usize> {
     let n = weights.len();
@@ -310,7 +318,7 @@ fn screen(
         kept = match cfg.resampling {
             Resampling::TopK => heaviest(&kept, weights, cfg.target_points),
             Resampling::Systematic => systematic(&kept, weights, cfg.target_points),
-            Resampling::Stability => stable(&kept, centroids, normals, cfg.target_points),
+            Resampling::Stability => stable(&kept, centroids, normal, cfg.target_points),
         };
     }
     if kept.len() < floor {
@@ -334,14 +342,10 @@ fn surface_normal(
         (None, Some(b)) => b - c,
         (None, None) => Vector2::zeros(),
     };
-    let normal = Vector2::new(-chord.y, chord.x);
-    let fallback = -c.coords;
-    let n = if normal.norm() > 1e-9 {
-        normal
-    } else {
-        fallback
-    };
-    n.try_normalize(1e-12).unwrap_or_else(Vector2::x)
+    Vector2::new(-chord.y, chord.x)
+        .try_normalize(1e-9)
+        .or_else(|| (-c.coords).try_normalize(1e-12))
+        .unwrap_or_else(Vector2::x)
 }
 
 /// Covariance sampling (Gelfand, Ikemoto, Rusinkiewicz, Levoy 2003): each
@@ -353,7 +357,7 @@ fn surface_normal(
 fn stable(
     candidates: &[usize],
     centroids: &[Point2<f64>],
-    normals: &[Vector2<f64>],
+    normal: impl Fn(usize) -> Vector2<f64>,
     k: usize,
 ) -> Vec<usize> {
     let length = candidates
@@ -361,23 +365,28 @@ fn stable(
         .map(|&i| centroids[i].coords.norm())
         .sum::<f64>()
         / candidates.len().max(1) as f64;
-    let constraint = |i: usize| {
-        let (p, n) = (centroids[i], normals[i]);
-        Vector3::new(n.x, n.y, (p.x * n.y - p.y * n.x) / length.max(1e-9))
-    };
-    let vs: Vec<Vector3<f64>> = candidates.iter().map(|&i| constraint(i)).collect();
+    let vs: Vec<Vector3<f64>> = candidates
+        .iter()
+        .map(|&i| {
+            let (p, n) = (centroids[i], normal(i));
+            Vector3::new(n.x, n.y, (p.x * n.y - p.y * n.x) / length.max(1e-9))
+        })
+        .collect();
     let cov = vs
         .iter()
         .fold(Matrix3::zeros(), |m, v| m + v * v.transpose());
     let axes = nalgebra::SymmetricEigen::new(cov).eigenvectors;
+    // Each candidate's constraint along each direction, computed once.
+    let along: Vec<Vector3<f64>> = vs.iter().map(|v| axes.transpose() * v).collect();
     // Per direction, candidates by how much they constrain it, most first.
     let queues: Vec<Vec<usize>> = (0..3)
         .map(|d| {
-            let axis = axes.column(d);
             let mut order: Vec<usize> = (0..vs.len()).collect();
             order.sort_by(|&a, &b| {
-                let (ca, cb) = (vs[a].dot(&axis).abs(), vs[b].dot(&axis).abs());
-                cb.total_cmp(&ca).then(a.cmp(&b))
+                along[b][d]
+                    .abs()
+                    .total_cmp(&along[a][d].abs())
+                    .then(a.cmp(&b))
             });
             order
         })
@@ -396,7 +405,7 @@ fn stable(
         let j = queues[d][heads[d]];
         taken[j] = true;
         for (e, total) in totals.iter_mut().enumerate() {
-            *total += vs[j].dot(&axes.column(e)).powi(2);
+            *total += along[j][e].powi(2);
         }
         out.push(candidates[j]);
     }
@@ -549,7 +558,7 @@ mod tests {
                 resampling,
                 ..cfg()
             };
-            let kept = screen(&weights, &centroids, &normals, &c);
+            let kept = screen(&weights, &centroids, |i| normals[i], &c);
             assert!(
                 kept.len() <= 100 && kept.len() >= 60,
                 "{resampling:?}: {}",
@@ -564,7 +573,7 @@ mod tests {
             min_points: 50,
             ..cfg()
         };
-        assert_eq!(screen(&w, &centroids[..300], &normals[..300], &c).len(), 50);
+        assert_eq!(screen(&w, &centroids[..300], |i| normals[i], &c).len(), 50);
     }
 
     #[test]
