@@ -165,7 +165,11 @@ try {
   console.log(`timeline: ${s.nodes_drawn} of ${total} nodes at t = ${s.timeline_cursor_s.toFixed(1)} s`);
   await page.screenshot({ path: join(artifacts, 'timeline.png') });
 
-  // Download the PGM (what the PGM button links to) and parse it.
+  // The Download menu stays on screen (the bar wraps rather than cut it).
+  const inView = (r, w, h) => r && r[0] >= 0 && r[1] >= 0 && r[0] + r[2] <= w && r[1] + r[3] <= h;
+  assert.ok(inView(s.rects.download, 1280, 800), `Download menu at ${s.rects.download}`);
+
+  // Download the PGM (what the menu's "map PGM" links to) and parse it.
   const pgm = Buffer.from(await (await fetch(`${server.url}/api/sessions/${id}/map.pgm`)).arrayBuffer());
   const { width, height, cells } = parsePgm(pgm);
   const occupied = cells.filter((v) => v < 50).length;
@@ -179,6 +183,7 @@ try {
   s = await waitForState(shared, (s) => s.selected === id && s.snapshot_done && s.final_graph && s.submaps_drawn > 0 && s.nodes_drawn > 100, 'the shared link', 30000);
   await shared.waitForTimeout(500);
   const sharedShot = await shared.screenshot({ path: join(artifacts, 'shared-link.png') });
+  assert.ok(inView(s.rects.download, 1024, 700), `Download menu at ${s.rects.download} on a 1024×700 page`);
   // The same without the page's WebGL2 rewrites draws the same pixels.
   const plain = await browser.newPage({ viewport: { width: 1024, height: 700 } });
   plain.on('pageerror', (e) => errors.push(String(e)));

@@ -82,6 +82,8 @@ struct Rects {
     diagnostics_button: [f32; 4],
     diagnostics: Option<[f32; 4]>,
     timeline_slider: [f32; 4],
+    /// The Download menu's button, when a session is selected.
+    download: Option<[f32; 4]>,
 }
 
 fn rect4(r: Rect) -> [f32; 4] {
@@ -115,12 +117,19 @@ fn titled_plot(
     ui.label(title);
     Plot::new(id)
         .height(height)
-        .legend(Legend::default())
+        // Small and see-through: these plots are short, and an opaque
+        // legend hid a third of each.
+        .legend(
+            Legend::default()
+                .text_style(egui::TextStyle::Small)
+                .background_alpha(0.4),
+        )
         .show(ui, |p| {
             body(p);
             if let Some(t) = cursor {
-                // A colour of its own, so the series keep theirs.
-                p.vline(VLine::new("timeline", t).color(Color32::from_gray(150)));
+                // A colour of its own, so the series keep theirs; no name,
+                // so no legend entry.
+                p.vline(VLine::new("", t).color(Color32::from_gray(150)));
             }
         });
 }
@@ -509,7 +518,8 @@ impl App {
 
     fn timeline(&mut self, ui: &mut egui::Ui) {
         let n = self.live.nodes.len();
-        ui.horizontal(|ui| {
+        // Wrapped: at 1280 px the bar overflowed and hid the Download menu.
+        ui.horizontal_wrapped(|ui| {
             let label = if self.playing { "⏸" } else { "▶" };
             if ui.button(label).clicked() {
                 self.playing = !self.playing;
@@ -573,9 +583,10 @@ impl App {
                 self.view.auto_fit = true;
             }
             ui.separator();
+            self.rects.download = None;
             if let Some(id) = &self.selected {
                 // A menu: the bar has no room for a link per file.
-                ui.menu_button("Download", |ui| {
+                let menu = ui.menu_button("Download", |ui| {
                     for (label, file) in [
                         ("map PGM", "map.pgm"),
                         ("map YAML", "map.yaml"),
@@ -586,6 +597,7 @@ impl App {
                         ui.hyperlink_to(label, format!("/api/sessions/{id}/{file}"));
                     }
                 });
+                self.rects.download = Some(rect4(menu.response.rect));
             }
         });
     }
