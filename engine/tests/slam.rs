@@ -124,6 +124,32 @@ fn two_runs_give_identical_trajectories_whatever_the_search_threads() {
 }
 
 #[test]
+fn the_last_progress_event_is_where_the_log_ended() {
+    let bytes = sample_excerpt(30.0);
+    let mut last = None;
+    let mut sink = |e: &events::Event| {
+        if let events::Event::Progress {
+            bytes_read,
+            log_time_s,
+            scans,
+        } = e
+        {
+            last = Some((*bytes_read, *log_time_s, *scans));
+        }
+    };
+    let result = slam::run_log(
+        logs::open(&bytes[..]).unwrap(),
+        &SlamConfig::default(),
+        &mut sink,
+    )
+    .unwrap();
+    let (bytes_read, log_time_s, scans) = last.expect("progress was reported");
+    assert_eq!(scans, result.scans);
+    assert_eq!(log_time_s, result.log_duration_s);
+    assert_eq!(bytes_read, bytes.len() as u64);
+}
+
+#[test]
 fn a_log_without_scans_is_a_clear_error() {
     let log = "ODOM 0 0 0 0 0 0 1.0 h 0\nODOM 0.1 0 0 0 0 0 1.1 h 0\n";
     let err = run(log.as_bytes(), &SlamConfig::default()).unwrap_err();

@@ -413,18 +413,22 @@ pub fn run_log_with_snapshots(
         slam = slam.with_snapshots_every(n);
     }
     let mut selection = Selection::new(reader, config.input.clone());
+    let progress = |slam: &Slam, selection: &Selection<'_>| Event::Progress {
+        bytes_read: selection.reader().bytes_read(),
+        log_time_s: (slam.last_time_ns - slam.first_time_ns.unwrap_or(0)) as f64 * 1e-9,
+        scans: slam.scans,
+    };
     let mut count = 0u64;
     while let Some(msg) = selection.next_message()? {
         slam.handle(&msg, sink);
         count += 1;
         if count % 256 == 0 {
-            sink.event(&Event::Progress {
-                bytes_read: selection.reader().bytes_read(),
-                log_time_s: (slam.last_time_ns - slam.first_time_ns.unwrap_or(0)) as f64 * 1e-9,
-                scans: slam.scans,
-            });
+            sink.event(&progress(&slam, &selection));
         }
     }
+    // Where the log ended, whatever the count: a viewer watching live
+    // would otherwise keep a figure from up to 255 messages before.
+    sink.event(&progress(&slam, &selection));
     let dropped = selection.stats().dropped_late;
     if dropped > 0 {
         sink.event(&Event::Warning {
