@@ -101,6 +101,12 @@ pub struct LocalSlamConfig {
     pub range_filter: RangeFilterConfig,
     /// Voxel filter edge for the inserted scan, metres.
     pub voxel_filter_size: f64,
+    /// How much later than it was taken a scan is stamped, seconds: a
+    /// serial laser's transfer time (a 181-beam SICK LMS at 38.4 kbaud
+    /// takes about 0.1 s), when the driver stamps on arrival. The scan is
+    /// matched at the odometry's pose that much earlier. 0 takes the stamps
+    /// as they are.
+    pub scan_latency_s: f64,
     /// Which point filter feeds the matcher; unset, the mode's.
     pub point_filter: Option<PointFilterKind>,
     /// The adaptive voxel filter for matching.
@@ -124,6 +130,7 @@ impl Default for LocalSlamConfig {
         Self {
             range_filter: RangeFilterConfig::default(),
             voxel_filter_size: 0.025,
+            scan_latency_s: 0.0,
             point_filter: None,
             adaptive_voxel_filter: AdaptiveVoxelConfig::default(),
             weighted_voxel_filter: WeightedVoxelConfig::default(),
@@ -234,6 +241,12 @@ impl SlamConfig {
             if !(v.is_finite() && v > 0.0) {
                 return Err(format!("{name} must be a positive number, is {v}"));
             }
+        }
+        if !(0.0..=1.0).contains(&l.scan_latency_s) {
+            return Err(format!(
+                "local.scan_latency_s must be in [0, 1] s, is {}",
+                l.scan_latency_s
+            ));
         }
         if l.submaps.resolution < 0.005 {
             return Err("local.submaps.resolution below 5 mm would need absurd memory".into());

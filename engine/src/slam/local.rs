@@ -153,7 +153,17 @@ impl LocalSlam {
         if data.returns.is_empty() {
             return Err(Skipped::NoReturns);
         }
-        let prediction = self.motion.predict(time_ns);
+        // A scan stamped late was taken where the odometry puts the robot
+        // that much earlier: match it there, and hand the motion model the
+        // pose at the stamp, carried forward by the odometry (the usual
+        // treatment of a delayed measurement), so that every model — the
+        // filters cannot step back in time — sees measurements in order.
+        let latency_ns = (self.cfg.scan_latency_s * 1e9) as i64;
+        let since_taken = (latency_ns > 0)
+            .then(|| self.motion.odometry_between(time_ns - latency_ns, time_ns))
+            .flatten();
+        let at_stamp = self.motion.predict(time_ns);
+        let prediction = since_taken.map_or(at_stamp, |d| at_stamp * d.inverse());
         let returns = voxel_filter(&data.returns, self.cfg.voxel_filter_size);
         let misses = voxel_filter(&data.misses, self.cfg.voxel_filter_size);
         let mut points = PointCounts {
@@ -206,7 +216,8 @@ impl LocalSlam {
                 (r.pose, r.mean_probability)
             }
         };
-        self.motion.add_pose(time_ns, &local_pose);
+        self.motion
+            .add_pose(time_ns, &since_taken.map_or(local_pose, |d| local_pose * d));
         let mut result = ScanResult {
             time_ns,
             local_pose,
@@ -253,5 +264,71 @@ impl LocalSlam {
             finished: inserted.finished,
         });
         Ok(result)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fusion::extrapolator::Extrapolator;
+    use crate::geometry::{rigid, xyt};
+    use crate::sensor::Pose2;
+
+    /// A robot driving along x at 1 m/s, odometry every 10 ms, a scan
+    /// stamped at 1 s.
+    fn driving(latency_s: f64) -> (LocalSlam, ScanResult) {
+        let cfg = LocalSlamConfig {
+            scan_latency_s: latency_s,
+            ..Default::default()
+        };
+        let mut local = LocalSlam::new(
+            cfg,
+            PointFilterKind::AdaptiveVoxel,
+            Box::new(Extrapolator::new()),
+        );
+        local.motion().add_pose(0, &rigid(0.0, 0.0, 0.0));
+        for i in 0..=100 {
+            let t = i64::from(i) * 10_000_000;
+            let x = f64::from(i) * 0.01;
+            local.motion().add_odometry_pose(
+                t,
+                Pose2 {
+                    x,
+                    y: 0.0,
+                    theta: 0.0,
+                },
+            );
+        }
+        let scan = LaserScan {
+            angle_min: -1.0,
+            angle_max: 1.0,
+            angle_increment: 0.1,
+            range_min: 0.1,
+            range_max: 30.0,
+            ranges: vec![2.0; 21],
+            ..Default::default()
+        };
+        let result = local
+            .add_scan(1_000_000_000, &scan, &Rigid2::identity())
+            .expect("the scan has returns");
+        (local, result)
+    }
+
+    #[test]
+    fn a_late_stamped_scan_is_placed_where_it_was_taken() {
+        // No submap yet: the scan's pose is the prediction.
+        let (_, on_time) = driving(0.0);
+        assert!((xyt(&on_time.local_pose).0 - 1.0).abs() < 1e-9);
+        let (mut local, late) = driving(0.1);
+        let (x, y, theta) = xyt(&late.local_pose);
+        assert!(
+            (x - 0.9).abs() < 1e-9 && y.abs() < 1e-9 && theta.abs() < 1e-9,
+            "{x} {y} {theta}"
+        );
+        // The motion model was given the pose at the stamp, carried on by
+        // the odometry: it predicts the stamp's pose, not 0.1 s behind.
+        let (x, _, _) = xyt(&local.motion().predict(1_000_000_000));
+        assert!((x - 1.0).abs() < 1e-9, "{x}");
+        assert_eq!(late.time_ns, 1_000_000_000);
     }
 }
