@@ -136,6 +136,11 @@ pub struct Slam {
 }
 
 impl Slam {
+    /// Log time from the first message to the latest, seconds.
+    fn log_time_s(&self) -> f64 {
+        (self.last_time_ns - self.first_time_ns.unwrap_or(0)) as f64 * 1e-9
+    }
+
     /// Starts a pipeline (and its pose-graph worker).
     pub fn new(config: &SlamConfig) -> Result<Self, SlamError> {
         config.validate().map_err(SlamError::Config)?;
@@ -306,6 +311,7 @@ impl Slam {
     /// Ends the run: drains the pose graph, runs the final optimisation,
     /// returns the result.
     pub fn finish(self, sink: &mut dyn EventSink) -> Result<RunResult, SlamError> {
+        let log_duration_s = self.log_time_s();
         let active: Vec<Arc<Submap>> = self
             .local
             .submaps()
@@ -349,7 +355,7 @@ impl Slam {
             loop_closures: graph.loop_closure_count(),
             scans: self.scans,
             skipped_scans: self.skipped,
-            log_duration_s: (self.last_time_ns - self.first_time_ns.unwrap_or(0)) as f64 * 1e-9,
+            log_duration_s,
             final_chi2: graph.last_summary.chi2,
             logged_stamps: self.logged_stamps,
         })
@@ -415,7 +421,7 @@ pub fn run_log_with_snapshots(
     let mut selection = Selection::new(reader, config.input.clone());
     let progress = |slam: &Slam, selection: &Selection<'_>| Event::Progress {
         bytes_read: selection.reader().bytes_read(),
-        log_time_s: (slam.last_time_ns - slam.first_time_ns.unwrap_or(0)) as f64 * 1e-9,
+        log_time_s: slam.log_time_s(),
         scans: slam.scans,
     };
     let mut count = 0u64;
