@@ -11,7 +11,7 @@ use std::io::Read;
 
 use mapwright_engine::eval::{ate_rpe, relation_errors, relations::read_relations, trajectory};
 use mapwright_engine::logs;
-use mapwright_engine::slam::{self, SlamConfig, SlamError, events};
+use mapwright_engine::slam::{self, MotionModelKind, SlamConfig, SlamError, events};
 
 fn sample() -> Vec<u8> {
     let path = concat!(
@@ -322,4 +322,71 @@ fn mit_csail_through_a_frozen_odometry_u_turn_follows_the_reference() {
         assert!(e.matched > 50, "{e:?}");
         assert!(e.ate_rmse_m < 0.5, "{mode:?}: {e:?}");
     }
+}
+
+/// A reader that stamps every scan `shift_ns` later than the log does and
+/// drops the odometry the scans carry, so that only the ODOM stream (at
+/// its own stamps) drives the motion model.
+struct LateScans<'a> {
+    inner: Box<dyn logs::LogReader + 'a>,
+    shift_ns: i64,
+}
+
+impl logs::LogReader for LateScans<'_> {
+    fn format(&self) -> logs::LogFormat {
+        self.inner.format()
+    }
+    fn streams(&self) -> &[logs::StreamInfo] {
+        self.inner.streams()
+    }
+    fn next_message(&mut self) -> logs::Result<Option<logs::Message>> {
+        let mut msg = self.inner.next_message()?;
+        if let Some(logs::Message {
+            time_ns,
+            data: logs::MessageData::Scan(scan),
+            ..
+        }) = msg.as_mut()
+        {
+            *time_ns += self.shift_ns;
+            scan.odom_pose = None;
+        }
+        Ok(msg)
+    }
+    fn bytes_read(&self) -> u64 {
+        self.inner.bytes_read()
+    }
+}
+
+#[test]
+fn the_scan_latency_estimate_follows_a_delay_put_into_the_stamps() {
+    let bytes = sample();
+    let estimate = |shift_ns, motion_model| {
+        let reader = LateScans {
+            inner: logs::open(&bytes[..]).unwrap(),
+            shift_ns,
+        };
+        let config = SlamConfig {
+            motion_model: Some(motion_model),
+            ..Default::default()
+        };
+        let result = slam::run_log(Box::new(reader), &config, &mut events::ignore()).unwrap();
+        result
+            .scan_latency
+            .expect("the sample has odometry and turns")
+    };
+    let as_logged = estimate(0, MotionModelKind::Extrapolator);
+    let delayed = estimate(100_000_000, MotionModelKind::Extrapolator);
+    eprintln!("as logged: {as_logged:?}\n0.1 s later: {delayed:?}");
+    assert!(
+        (delayed.lag_s - as_logged.lag_s - 0.1).abs() <= 0.02,
+        "as logged {as_logged:?}, 0.1 s later {delayed:?}"
+    );
+    assert!(delayed.rms_deg < delayed.rms_at_zero_deg);
+    // The estimate is the odometry's, not the motion model's: a UKF's own
+    // motion follows the matched poses and would show no lag.
+    let with_aukf = estimate(100_000_000, MotionModelKind::Aukf);
+    assert!(
+        (with_aukf.lag_s - delayed.lag_s).abs() <= 0.02,
+        "aukf {with_aukf:?}, extrapolator {delayed:?}"
+    );
 }

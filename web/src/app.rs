@@ -491,6 +491,13 @@ impl App {
                         let f = p.percent.unwrap_or(0.0) / 100.0;
                         ui.add(egui::ProgressBar::new(f as f32).show_percentage());
                     }
+                    if let Some(l) = s.summary.as_ref().and_then(|s| s.scan_latency) {
+                        ui.label(format!("scan stamps lag the odometry by {:.2} s", l.lag_s))
+                            .on_hover_text(
+                                "measured from the matched and the odometry headings; \
+                                 local.scan_latency_s in the config corrects for it",
+                            );
+                    }
                     if let Some(e) = &s.error {
                         ui.colored_label(Color32::RED, e);
                     }

@@ -30,6 +30,24 @@ pub struct SessionRow {
     /// Where the run is.
     #[serde(default)]
     pub progress: Option<Progress>,
+    /// What a finished run measured (the fields of `summary.json` shown).
+    #[serde(default)]
+    pub summary: Option<RunSummary>,
+}
+
+/// The part of a finished run's `summary.json` the app shows.
+#[derive(Debug, Clone, Default, PartialEq, serde::Deserialize)]
+pub struct RunSummary {
+    /// How late the scans were stamped against the odometry, if measured.
+    #[serde(default)]
+    pub scan_latency: Option<ScanLatency>,
+}
+
+/// The engine's scan-latency estimate.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Deserialize)]
+pub struct ScanLatency {
+    /// Seconds the stamps lag the odometry.
+    pub lag_s: f64,
 }
 
 /// The run to overlay on `selected`'s diagnostics: the same log in the
@@ -438,6 +456,26 @@ mod tests {
         for k in 0..4 {
             assert_eq!(map.nodes_until_s(map.node_time_s(k).unwrap()), k + 1);
         }
+    }
+
+    #[test]
+    fn a_finished_row_carries_the_scan_latency_estimate() {
+        // As the server lists a session: summary.json inlined, fields the
+        // app does not show ignored.
+        let json = r#"{"sessions":[{"id":"a","name":"aces","mode":"baseline",
+            "state":"finished","summary":{"scans":7374,"scan_latency":
+            {"lag_s":0.06,"pairs":7363,"rms_deg":0.96,"rms_at_zero_deg":1.04}}},
+            {"id":"b","name":"bag","mode":"baseline","state":"finished",
+            "summary":{"scan_latency":null}}]}"#;
+        let list: SessionList = serde_json::from_str(json).unwrap();
+        let lag = |i: usize| {
+            list.sessions[i]
+                .summary
+                .as_ref()
+                .and_then(|s| s.scan_latency)
+                .map(|l| l.lag_s)
+        };
+        assert_eq!((lag(0), lag(1)), (Some(0.06), None));
     }
 
     #[test]

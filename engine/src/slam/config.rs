@@ -105,7 +105,8 @@ pub struct LocalSlamConfig {
     /// serial laser's transfer time (a 181-beam SICK LMS at 38.4 kbaud
     /// takes about 0.1 s), when the driver stamps on arrival. The scan is
     /// matched at the odometry's pose that much earlier. 0 takes the stamps
-    /// as they are.
+    /// as they are. Each run estimates the lag
+    /// ([`crate::slam::latency`], `scan_latency` in a run's summary).
     pub scan_latency_s: f64,
     /// Which point filter feeds the matcher; unset, the mode's.
     pub point_filter: Option<PointFilterKind>,

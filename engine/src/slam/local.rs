@@ -11,13 +11,14 @@ use std::sync::Arc;
 use nalgebra::Point2;
 
 use super::config::{LocalSlamConfig, MotionFilterConfig, PointFilterKind};
-use crate::fusion::MotionModel;
+use super::latency::{LatencyEstimate, ScanLatencyEstimator};
+use crate::fusion::{MotionModel, OdometryBuffer};
 use crate::geometry::{Rigid2, normalize_angle};
 use crate::grid::submaps::{ActiveSubmaps, Submap};
 use crate::matching::weighted_voxel::{WeightSummary, weighted_voxel_filter};
 use crate::matching::{correlative, least_squares};
 use crate::sensor::filters::{adaptive_voxel_filter, range_filter, voxel_filter};
-use crate::sensor::{LaserScan, RangeData};
+use crate::sensor::{LaserScan, Odometry, Pose2, RangeData};
 
 /// A scan that became a node.
 #[derive(Debug, Clone)]
@@ -112,7 +113,16 @@ pub struct LocalSlam {
     motion: Box<dyn MotionModel>,
     motion_filter: MotionFilter,
     point_filter: PointFilterKind,
+    latency: ScanLatencyEstimator,
+    /// The raw odometry of the last seconds, for the latency estimate (a
+    /// UKF's `odometry_between` is its fused motion, which follows the
+    /// matched poses).
+    odometry: OdometryBuffer,
 }
+
+/// Raw odometry kept for the latency estimate, ns: its scan pairs look up
+/// to 1.4 s back.
+const ODOMETRY_HISTORY_NS: i64 = 2_000_000_000;
 
 impl LocalSlam {
     /// Local SLAM with a point filter and a motion model.
@@ -129,6 +139,27 @@ impl LocalSlam {
             motion,
             motion_filter,
             point_filter,
+            latency: ScanLatencyEstimator::default(),
+            odometry: OdometryBuffer::default(),
+        }
+    }
+
+    /// Feeds a wheel-odometry sample to the motion model.
+    pub fn add_odometry(&mut self, time_ns: i64, odom: &Odometry) {
+        self.keep_odometry(time_ns, odom.pose2());
+        self.motion.add_odometry(time_ns, odom);
+    }
+
+    /// Feeds the odometry pose a scan carries (CARMEN) to the motion model.
+    pub fn add_odometry_pose(&mut self, time_ns: i64, pose: Pose2) {
+        self.keep_odometry(time_ns, pose);
+        self.motion.add_odometry_pose(time_ns, pose);
+    }
+
+    fn keep_odometry(&mut self, time_ns: i64, pose: Pose2) {
+        if pose.x.is_finite() && pose.y.is_finite() && pose.theta.is_finite() {
+            self.odometry.push(time_ns, pose.into());
+            self.odometry.trim_before(time_ns - ODOMETRY_HISTORY_NS);
         }
     }
 
@@ -140,6 +171,12 @@ impl LocalSlam {
     /// The active submaps.
     pub fn submaps(&self) -> &ActiveSubmaps {
         &self.submaps
+    }
+
+    /// How late the scans so far were stamped, judged against the odometry
+    /// (None without odometry or before enough turning).
+    pub fn scan_latency(&self) -> Option<LatencyEstimate> {
+        self.latency.estimate()
     }
 
     /// Processes one scan.
@@ -216,6 +253,11 @@ impl LocalSlam {
                 (r.pose, r.mean_probability)
             }
         };
+        let odometry = &self.odometry;
+        self.latency
+            .add(time_ns, local_pose.rotation.angle(), |from, to| {
+                Some(odometry.at(to)?.rotation.angle() - odometry.at(from)?.rotation.angle())
+            });
         self.motion
             .add_pose(time_ns, &since_taken.map_or(local_pose, |d| local_pose * d));
         let mut result = ScanResult {

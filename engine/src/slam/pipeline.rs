@@ -59,6 +59,8 @@ pub struct RunResult {
     pub log_duration_s: f64,
     /// Final optimisation's χ².
     pub final_chi2: f64,
+    /// How late the scans were stamped, judged against the odometry.
+    pub scan_latency: Option<super::latency::LatencyEstimate>,
     /// Scan time → the stamp the log printed, where the reader repaired
     /// it ([`Message::logged_time_ns`]).
     pub logged_stamps: HashMap<i64, i64>,
@@ -207,10 +209,10 @@ impl Slam {
                 }
             }
             MessageData::Imu(imu) => self.local.motion().add_imu(msg.time_ns, imu),
-            MessageData::Odometry(odom) => self.local.motion().add_odometry(msg.time_ns, odom),
+            MessageData::Odometry(odom) => self.local.add_odometry(msg.time_ns, odom),
             MessageData::Scan(scan) => {
                 if let Some(p) = scan.odom_pose {
-                    self.local.motion().add_odometry_pose(msg.time_ns, p);
+                    self.local.add_odometry_pose(msg.time_ns, p);
                 }
                 if let Some(logged) = msg.logged_time_ns {
                     self.logged_stamps.insert(msg.time_ns, logged);
@@ -357,6 +359,7 @@ impl Slam {
             skipped_scans: self.skipped,
             log_duration_s,
             final_chi2: graph.last_summary.chi2,
+            scan_latency: self.local.scan_latency(),
             logged_stamps: self.logged_stamps,
         })
     }

@@ -6,6 +6,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use mapwright_engine::logs::LogReader;
+use mapwright_engine::slam::latency::LatencyEstimate;
 use mapwright_engine::slam::{self, Event, Mode, MotionModelKind, PointFilterKind, SlamConfig};
 
 /// Arguments of `run`.
@@ -77,6 +78,10 @@ pub struct Summary {
     pub final_chi2: f64,
     /// What the UKF / AUKF motion model did, if one ran.
     pub fusion: Option<FusionSummary>,
+    /// How late the scans were stamped, judged against the odometry (None
+    /// without odometry or enough turning); compare with the configured
+    /// `local.scan_latency_s`.
+    pub scan_latency: Option<LatencyEstimate>,
 }
 
 /// Mean points per matched scan through each filter.
@@ -143,8 +148,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| super::default_out(Path::new("out"), &args.log));
-    let (result, summary) = run_to_dir(&args.log, &config, &out, args.quiet)?;
-    let _ = result;
+    let (_, summary) = run_to_dir(&args.log, &config, &out, args.quiet)?;
     println!(
         "{} scans, {} nodes, {} submaps, {} loop closures; {:.1} s of log in {:.1} s ({:.1}× real time), peak RSS {:.0} MiB",
         summary.scans,
@@ -156,6 +160,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         summary.realtime_factor,
         summary.peak_rss_mib
     );
+    if let Some(l) = summary.scan_latency {
+        println!(
+            "scan stamps lag the odometry by {:.2} s (residual {:.2}°, {:.2}° at 0 s, {} scan pairs); local.scan_latency_s is {:.2} s",
+            l.lag_s, l.rms_deg, l.rms_at_zero_deg, l.pairs, config.local.scan_latency_s
+        );
+    }
     println!(
         "wrote {}/{{map.pgm,map.yaml,map.png,trajectory.tum,scans.tum,summary.json,config.toml}}",
         out.display()
@@ -261,6 +271,7 @@ pub fn map_log(
             mean_nis: fusion.mean_nis / fusion.updates as f64,
             ..fusion
         }),
+        scan_latency: result.scan_latency,
     };
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let files: [(&str, Vec<u8>); 7] = [
