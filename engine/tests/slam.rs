@@ -132,9 +132,10 @@ fn the_last_progress_event_is_where_the_log_ended() {
             bytes_read,
             log_time_s,
             scans,
+            scan_latency_s,
         } = e
         {
-            last = Some((*bytes_read, *log_time_s, *scans));
+            last = Some((*bytes_read, *log_time_s, *scans, *scan_latency_s));
         }
     };
     let result = slam::run_log(
@@ -143,7 +144,8 @@ fn the_last_progress_event_is_where_the_log_ended() {
         &mut sink,
     )
     .unwrap();
-    let (bytes_read, log_time_s, scans) = last.expect("progress was reported");
+    let (bytes_read, log_time_s, scans, latency) = last.expect("progress was reported");
+    assert_eq!(latency, result.scan_latency.map(|l| l.lag_s));
     assert_eq!(scans, result.scans);
     assert_eq!(log_time_s, result.log_duration_s);
     assert_eq!(bytes_read, bytes.len() as u64);

@@ -2,13 +2,13 @@
 //! sends over its WebSocket, shared by the server (encoding) and the web app
 //! (decoding).
 //!
-//! # Encoding, version 1
+//! # Encoding
 //!
 //! Every WebSocket message is one binary frame:
 //!
 //! | bytes | content |
 //! |---|---|
-//! | 0 | [`VERSION`] (3) |
+//! | 0 | [`VERSION`] (4) |
 //! | 1.. | a [`Frame`] in [postcard](https://docs.rs/postcard) encoding (serde; enum variants as a varint index in declaration order, integers as varints, floats little-endian, sequences length-prefixed) |
 //!
 //! A viewer gets a snapshot on connect — [`Frame::Session`], every submap as
@@ -37,7 +37,7 @@ use std::io::{Read, Write};
 use serde::{Deserialize, Serialize};
 
 /// The encoding version, the first byte of every frame.
-pub const VERSION: u8 = 3;
+pub const VERSION: u8 = 4;
 
 /// Largest decompressed tile, bytes (a 4096 × 4096 submap).
 pub const MAX_TILE_CELLS: usize = 4096 * 4096;
@@ -167,6 +167,8 @@ pub enum Frame {
         scans: u64,
         /// Log time / wall time.
         realtime_factor: f64,
+        /// How late the scans are stamped, s, as estimated so far.
+        scan_latency_s: Option<f64>,
     },
     /// The snapshot sent on connect (or after falling behind) is complete.
     SnapshotEnd,
@@ -572,6 +574,7 @@ mod tests {
                 log_time_s: 10.0,
                 scans: 3,
                 realtime_factor: 20.0,
+                scan_latency_s: Some(0.06),
             },
             Frame::SnapshotEnd,
             Frame::LoopClosures(vec![(1, 0, 0.7), (9, 2, 0.55)]),

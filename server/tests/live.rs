@@ -167,6 +167,31 @@ async fn a_viewer_watches_a_run_and_gets_the_final_state() {
         .count();
     assert!(poses > 1000, "{poses} poses seen live");
     assert!(loops > 10, "{loops} loop closures seen live");
+    // The scan-latency estimate: the last progress frame's is the finished
+    // run's, as summary.json and the session list give it.
+    let streamed = frames
+        .iter()
+        .rev()
+        .find_map(|f| match f {
+            Frame::Progress { scan_latency_s, .. } => Some(*scan_latency_s),
+            _ => None,
+        })
+        .flatten();
+    let summary: serde_json::Value = serde_json::from_str(&download(
+        &server.addr,
+        &format!("/api/sessions/{id}/summary.json"),
+    ))
+    .unwrap();
+    let lag = summary["scan_latency"]["lag_s"].as_f64();
+    assert!(
+        lag.is_some(),
+        "the sample has odometry and turns: {summary}"
+    );
+    assert_eq!(streamed, lag);
+    let (status, row) = http(&server.addr, "GET", &format!("/api/sessions/{id}"), b"");
+    assert_eq!(status, 200);
+    let row: serde_json::Value = serde_json::from_slice(&row).unwrap();
+    assert_eq!(row["progress"]["scan_latency_s"].as_f64(), lag, "{row}");
     // The latest scan, throttled: some live, and the last one in the final
     // snapshot, its points within the range filter's 30 m.
     let scans = |frames: &[Frame]| -> Vec<usize> {

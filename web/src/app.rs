@@ -491,8 +491,8 @@ impl App {
                         let f = p.percent.unwrap_or(0.0) / 100.0;
                         ui.add(egui::ProgressBar::new(f as f32).show_percentage());
                     }
-                    if let Some(l) = s.summary.as_ref().and_then(|s| s.scan_latency) {
-                        ui.label(format!("scan stamps lag the odometry by {:.2} s", l.lag_s))
+                    if let Some(lag) = p.scan_latency_s {
+                        ui.label(format!("scan stamps lag the odometry by {lag:.2} s"))
                             .on_hover_text(
                                 "measured from the matched and the odometry headings; \
                                  local.scan_latency_s in the config corrects for it",
@@ -783,9 +783,14 @@ impl App {
             },
         );
         for (label, l) in &runs {
-            if let Some((_, log_s, scans, rtf)) = l.progress {
+            if let Some(p) = &l.progress {
+                let latency = p
+                    .scan_latency_s
+                    .map(|s| format!(", scans stamped {s:.2} s late"))
+                    .unwrap_or_default();
                 ui.label(format!(
-                    "{label}: {scans} scans, {log_s:.0} s of log, {rtf:.1}× real time"
+                    "{label}: {} scans, {:.0} s of log, {:.1}× real time{latency}",
+                    p.scans, p.log_time_s, p.realtime_factor
                 ));
             }
         }

@@ -565,6 +565,7 @@ mod tests {
             log_time_s: 1.0,
             scans: 2,
             realtime_factor: 1.0,
+            scan_latency_s: None,
         });
         run_frame(&ctx, &mut view, &map);
         map.apply(node(2, 2.0));

@@ -30,24 +30,6 @@ pub struct SessionRow {
     /// Where the run is.
     #[serde(default)]
     pub progress: Option<Progress>,
-    /// What a finished run measured (the fields of `summary.json` shown).
-    #[serde(default)]
-    pub summary: Option<RunSummary>,
-}
-
-/// The part of a finished run's `summary.json` the app shows.
-#[derive(Debug, Clone, Default, PartialEq, serde::Deserialize)]
-pub struct RunSummary {
-    /// How late the scans were stamped against the odometry, if measured.
-    #[serde(default)]
-    pub scan_latency: Option<ScanLatency>,
-}
-
-/// The engine's scan-latency estimate.
-#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Deserialize)]
-pub struct ScanLatency {
-    /// Seconds the stamps lag the odometry.
-    pub lag_s: f64,
 }
 
 /// The run to overlay on `selected`'s diagnostics: the same log in the
@@ -91,6 +73,10 @@ pub struct Progress {
     /// Log time over wall time.
     #[serde(default)]
     pub realtime_factor: f64,
+    /// How late the scans are stamped against the odometry, s, as
+    /// estimated so far.
+    #[serde(default)]
+    pub scan_latency_s: Option<f64>,
 }
 
 /// One submap as last received: geometry, pose and decoded cells.
@@ -161,8 +147,8 @@ pub struct LiveMap {
     pub filter: Thinned<FilterPoint>,
     /// The matched scans.
     pub scans: Thinned<ScanPoint>,
-    /// Last progress frame: percent, log time, scans, real-time factor.
-    pub progress: Option<(Option<f64>, f64, u64, f64)>,
+    /// The last progress frame (nodes and loop closures are the map's).
+    pub progress: Option<Progress>,
     /// The snapshot has arrived in full.
     pub snapshot_done: bool,
     /// The final optimisation has arrived.
@@ -223,14 +209,10 @@ impl LiveMap {
     /// loop closures as they come): fresher than the session list, which
     /// is polled once a second. `None` before the first progress frame.
     pub fn progress_row(&self) -> Option<Progress> {
-        let (percent, log_time_s, scans, realtime_factor) = self.progress?;
         Some(Progress {
-            percent,
-            log_time_s,
-            scans,
             nodes: self.nodes.len() as u64,
             loop_closures: self.loop_closures.len() as u64,
-            realtime_factor,
+            ..self.progress.clone()?
         })
     }
 
@@ -324,7 +306,17 @@ impl LiveMap {
                 log_time_s,
                 scans,
                 realtime_factor,
-            } => self.progress = Some((percent, log_time_s, scans, realtime_factor)),
+                scan_latency_s,
+            } => {
+                self.progress = Some(Progress {
+                    percent,
+                    log_time_s,
+                    scans,
+                    realtime_factor,
+                    scan_latency_s,
+                    ..Progress::default()
+                });
+            }
             Frame::SnapshotEnd => self.snapshot_done = true,
             Frame::Scan { pose, points, .. } => {
                 let (sin, cos) = pose.theta.sin_cos();
@@ -459,23 +451,22 @@ mod tests {
     }
 
     #[test]
-    fn a_finished_row_carries_the_scan_latency_estimate() {
-        // As the server lists a session: summary.json inlined, fields the
-        // app does not show ignored.
+    fn a_row_carries_the_scan_latency_estimate_if_there_is_one() {
+        // As the server lists sessions: fields the app does not show are
+        // ignored, a missing or null estimate is none.
         let json = r#"{"sessions":[{"id":"a","name":"aces","mode":"baseline",
-            "state":"finished","summary":{"scans":7374,"scan_latency":
-            {"lag_s":0.06,"pairs":7363,"rms_deg":0.96,"rms_at_zero_deg":1.04}}},
+            "state":"finished","summary":{"scans":7374},"progress":{"percent":100.0,
+            "scans":7374,"scan_latency_s":0.06}},
             {"id":"b","name":"bag","mode":"baseline","state":"finished",
-            "summary":{"scan_latency":null}}]}"#;
+            "progress":{"scans":9,"scan_latency_s":null}},
+            {"id":"c","name":"old","mode":"baseline","state":"running",
+            "progress":{"scans":9}}]}"#;
         let list: SessionList = serde_json::from_str(json).unwrap();
         let lag = |i: usize| {
-            list.sessions[i]
-                .summary
-                .as_ref()
-                .and_then(|s| s.scan_latency)
-                .map(|l| l.lag_s)
+            let row: &SessionRow = &list.sessions[i];
+            row.progress.as_ref().and_then(|p| p.scan_latency_s)
         };
-        assert_eq!((lag(0), lag(1)), (Some(0.06), None));
+        assert_eq!((lag(0), lag(1), lag(2)), (Some(0.06), None, None));
     }
 
     #[test]
@@ -645,13 +636,17 @@ mod tests {
             log_time_s: 12.0,
             scans: 3,
             realtime_factor: 25.0,
+            scan_latency_s: Some(0.08),
         });
         let p = map.progress_row().unwrap();
         assert_eq!(
             (p.percent, p.scans, p.nodes, p.loop_closures),
             (Some(40.0), 3, 3, 1)
         );
-        assert_eq!((p.log_time_s, p.realtime_factor), (12.0, 25.0));
+        assert_eq!(
+            (p.log_time_s, p.realtime_factor, p.scan_latency_s),
+            (12.0, 25.0, Some(0.08))
+        );
     }
 
     #[test]

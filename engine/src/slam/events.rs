@@ -80,6 +80,10 @@ pub enum Event {
         log_time_s: f64,
         /// Scans processed.
         scans: u64,
+        /// How late the scans are stamped, seconds, as estimated so far
+        /// ([`crate::slam::latency`]); None without odometry or before
+        /// enough turning.
+        scan_latency_s: Option<f64>,
     },
     /// A message was dropped or repaired; counted, not fatal.
     Warning {

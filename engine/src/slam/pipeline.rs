@@ -426,6 +426,7 @@ pub fn run_log_with_snapshots(
         bytes_read: selection.reader().bytes_read(),
         log_time_s: slam.log_time_s(),
         scans: slam.scans,
+        scan_latency_s: slam.local.scan_latency().map(|l| l.lag_s),
     };
     let mut count = 0u64;
     while let Some(msg) = selection.next_message()? {

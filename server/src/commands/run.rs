@@ -198,6 +198,7 @@ pub fn run_to_dir(
             bytes_read,
             log_time_s,
             scans,
+            ..
         } => {
             bar.set_position(*bytes_read);
             bar.set_message(format!("{scans} scans, {log_time_s:.0} s of log"));

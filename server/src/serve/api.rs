@@ -182,6 +182,7 @@ fn session_json(app: &App, row: super::store::SessionRow) -> serde_json::Value {
                 "nodes": s["nodes"],
                 "loop_closures": s["loop_closures"],
                 "realtime_factor": s["realtime_factor"],
+                "scan_latency_s": s["scan_latency"]["lag_s"],
             }),
             _ => serde_json::Value::Null,
         };

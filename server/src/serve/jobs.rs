@@ -41,6 +41,8 @@ pub struct Progress {
     pub loop_closures: u64,
     /// Log time / wall time so far.
     pub realtime_factor: f64,
+    /// How late the scans are stamped, s, as estimated so far.
+    pub scan_latency_s: Option<f64>,
 }
 
 /// A running session.
@@ -355,7 +357,10 @@ impl Jobs {
             let mut p = job.progress.lock().unwrap_or_else(|p| p.into_inner());
             match e {
                 Event::Progress {
-                    log_time_s, scans, ..
+                    log_time_s,
+                    scans,
+                    scan_latency_s,
+                    ..
                 } => {
                     let consumed = job.consumed.load(Ordering::Relaxed);
                     p.bytes_read = consumed;
@@ -366,11 +371,13 @@ impl Jobs {
                         .filter(|&t| t > 0)
                         .map(|t| (100.0 * consumed as f64 / t as f64).min(100.0));
                     p.realtime_factor = log_time_s / started.elapsed().as_secs_f64().max(1e-9);
+                    p.scan_latency_s = *scan_latency_s;
                     let _ = job.viewers.send(Item::frame(&Frame::Progress {
                         percent: p.percent,
                         log_time_s: p.log_time_s,
                         scans: p.scans,
                         realtime_factor: p.realtime_factor,
+                        scan_latency_s: p.scan_latency_s,
                     }));
                 }
                 Event::Pose { node: Some(n), .. } => p.nodes = *n as u64 + 1,
