@@ -388,6 +388,10 @@ async fn a_stored_snapshot_of_another_version_is_not_sent() {
         }
         assert!(matches!(got.first(), Some(Frame::Session(_))), "{got:?}");
         assert_eq!(got.contains(&closures), sent, "{got:?}");
+        // The session list says why the map cannot be viewed.
+        let (_, row) = http(&server.addr, "GET", &format!("/api/sessions/{id}"), b"");
+        let row: serde_json::Value = serde_json::from_slice(&row).unwrap();
+        assert_eq!(row["stale_snapshot"].as_bool(), Some(!sent), "{row}");
     }
 }
 

@@ -498,6 +498,12 @@ impl App {
                                  local.scan_latency_s in the config corrects for it",
                             );
                     }
+                    if s.stale_snapshot {
+                        ui.colored_label(
+                            Color32::DARK_RED,
+                            "stored by an older Mapwright: rerun it to view the map",
+                        );
+                    }
                     if let Some(e) = &s.error {
                         ui.colored_label(Color32::RED, e);
                     }

@@ -30,6 +30,10 @@ pub struct SessionRow {
     /// Where the run is.
     #[serde(default)]
     pub progress: Option<Progress>,
+    /// The last run was stored by an older server: its map shows once it
+    /// is rerun.
+    #[serde(default)]
+    pub stale_snapshot: bool,
 }
 
 /// The run to overlay on `selected`'s diagnostics: the same log in the
@@ -451,7 +455,7 @@ mod tests {
     }
 
     #[test]
-    fn a_row_carries_the_scan_latency_estimate_if_there_is_one() {
+    fn a_row_carries_the_scan_latency_estimate_and_a_stale_snapshot_flag() {
         // As the server lists sessions: fields the app does not show are
         // ignored, a missing or null estimate is none.
         let json = r#"{"sessions":[{"id":"a","name":"aces","mode":"baseline",
@@ -459,14 +463,16 @@ mod tests {
             "scans":7374,"scan_latency_s":0.06}},
             {"id":"b","name":"bag","mode":"baseline","state":"finished",
             "progress":{"scans":9,"scan_latency_s":null}},
-            {"id":"c","name":"old","mode":"baseline","state":"running",
-            "progress":{"scans":9}}]}"#;
+            {"id":"c","name":"old","mode":"baseline","state":"finished",
+            "progress":{"scans":9},"stale_snapshot":true}]}"#;
         let list: SessionList = serde_json::from_str(json).unwrap();
         let lag = |i: usize| {
             let row: &SessionRow = &list.sessions[i];
             row.progress.as_ref().and_then(|p| p.scan_latency_s)
         };
         assert_eq!((lag(0), lag(1), lag(2)), (Some(0.06), None, None));
+        let stale: Vec<bool> = list.sessions.iter().map(|s| s.stale_snapshot).collect();
+        assert_eq!(stale, [false, false, true]);
     }
 
     #[test]

@@ -187,6 +187,11 @@ fn session_json(app: &App, row: super::store::SessionRow) -> serde_json::Value {
             _ => serde_json::Value::Null,
         };
         obj.insert("progress".into(), progress);
+        // A run stored by an older server: its files serve, its map cannot
+        // be viewed until it is rerun (see viewer.rs).
+        let stale = super::frame_file::first_byte(&app.store.snapshot_path(&row.id))
+            .is_some_and(|v| v != mapwright_protocol::VERSION);
+        obj.insert("stale_snapshot".into(), stale.into());
     }
     v
 }
@@ -436,7 +441,7 @@ async fn tiles(app: &App, id: &str) -> ApiResult<Vec<(mapwright_protocol::Tile, 
     use mapwright_protocol::{Frame, decode, tile_cells};
     let bytes: Vec<Vec<u8>> = match app.jobs.snapshot_tiles(id) {
         Some(frames) => frames,
-        None => match tokio::fs::read(app.store.dir(id).join("snapshot.bin")).await {
+        None => match tokio::fs::read(app.store.snapshot_path(id)).await {
             Ok(b) => super::frame_file::frames(&b),
             Err(_) => {
                 return Err(ApiError::new(

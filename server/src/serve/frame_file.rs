@@ -7,6 +7,17 @@ pub fn append(out: &mut Vec<u8>, frame: &[u8]) {
     out.extend_from_slice(frame);
 }
 
+/// The first byte of a file's first frame (a live-view snapshot's
+/// protocol version), reading only that far; None for a missing, empty or
+/// cut file.
+pub fn first_byte(path: &std::path::Path) -> Option<u8> {
+    use std::io::Read;
+    let mut head = [0u8; 5];
+    std::fs::File::open(path).ok()?.read_exact(&mut head).ok()?;
+    let n = u32::from_le_bytes([head[0], head[1], head[2], head[3]]);
+    (n > 0).then_some(head[4])
+}
+
 /// The frames of a file; stops at the first damaged record (a file cut
 /// short by a crash keeps its whole frames).
 pub fn frames(bytes: &[u8]) -> Vec<Vec<u8>> {
@@ -35,5 +46,21 @@ mod tests {
         append(&mut f, b"defgh");
         assert_eq!(frames(&f), vec![b"abc".to_vec(), vec![], b"defgh".to_vec()]);
         assert_eq!(frames(&f[..f.len() - 1]), vec![b"abc".to_vec(), vec![]]);
+    }
+
+    #[test]
+    fn the_first_byte_is_read_from_the_head_only() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("f");
+        assert_eq!(first_byte(&path), None);
+        let mut f = Vec::new();
+        append(&mut f, b"");
+        append(&mut f, b"xyz");
+        std::fs::write(&path, &f).unwrap();
+        assert_eq!(first_byte(&path), None, "an empty first frame");
+        let mut f = Vec::new();
+        append(&mut f, b"xyz");
+        std::fs::write(&path, &f).unwrap();
+        assert_eq!(first_byte(&path), Some(b'x'));
     }
 }

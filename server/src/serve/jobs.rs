@@ -396,7 +396,7 @@ impl Jobs {
             live.finish(&result);
             snapshot_bytes(&live.snapshot())
         };
-        crate::commands::write_atomic(&store.dir(id).join("snapshot.bin"), &snapshot)?;
+        crate::commands::write_atomic(&store.snapshot_path(id), &snapshot)?;
         Ok(serde_json::to_value(summary)?)
     }
 }

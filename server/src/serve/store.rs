@@ -133,6 +133,11 @@ impl Store {
         self.root.join("sessions").join(id)
     }
 
+    /// Where a session's last run stored its live-view snapshot.
+    pub fn snapshot_path(&self, id: &str) -> PathBuf {
+        self.dir(id).join("snapshot.bin")
+    }
+
     /// Marks sessions that were queued or running when the server stopped.
     pub fn mark_interrupted(&self) -> anyhow::Result<usize> {
         Ok(self.db().execute(

@@ -116,7 +116,7 @@ async fn serve_viewer(
         let Some((mut rx, snapshot)) = app.jobs.subscribe(&id) else {
             // Not running: the stored snapshot of the last run, if any; then
             // wait for the viewer to leave or a rerun to start.
-            let path = app.store.dir(&id).join("snapshot.bin");
+            let path = app.store.snapshot_path(&id);
             if let Ok(bytes) = tokio::fs::read(&path).await {
                 let frames = frame_file::frames(&bytes);
                 // A run stored by an older server speaks another version:
