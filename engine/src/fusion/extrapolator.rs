@@ -88,9 +88,7 @@ impl MotionModel for Extrapolator {
     }
 
     fn add_odometry_pose(&mut self, time_ns: i64, pose: Pose2) {
-        if pose.x.is_finite() && pose.y.is_finite() && pose.theta.is_finite() {
-            self.odometry.push(time_ns, pose.into());
-        }
+        self.odometry.push_reading(time_ns, pose);
     }
 
     fn add_pose(&mut self, time_ns: i64, pose: &Rigid2) {

@@ -95,18 +95,13 @@ impl MotionModel for FilterMotion {
     }
 
     fn add_odometry(&mut self, time_ns: i64, odom: &Odometry) {
-        let pose = odom.pose2();
-        if pose.x.is_finite() && pose.y.is_finite() && pose.theta.is_finite() {
-            self.odometry.push(time_ns, pose.into());
-        }
+        self.odometry.push_reading(time_ns, odom.pose2());
         let d = self.fuser.add_odometry(time_ns, odom);
         self.record(time_ns, d);
     }
 
     fn add_odometry_pose(&mut self, time_ns: i64, pose: Pose2) {
-        if pose.x.is_finite() && pose.y.is_finite() && pose.theta.is_finite() {
-            self.odometry.push(time_ns, pose.into());
-        }
+        self.odometry.push_reading(time_ns, pose);
         let d = self.fuser.add_odometry_pose(time_ns, pose);
         self.record(time_ns, d);
     }

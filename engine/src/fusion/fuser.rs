@@ -253,7 +253,7 @@ impl Fuser {
         pose: Pose2,
         twist: Option<(f64, f64)>,
     ) -> Option<UpdateDiagnostics> {
-        if !(pose.x.is_finite() && pose.y.is_finite() && pose.theta.is_finite()) {
+        if !pose.is_finite() {
             return None;
         }
         let current: Rigid2 = pose.into();

@@ -4,6 +4,7 @@
 use std::collections::VecDeque;
 
 use crate::geometry::{Rigid2, interpolate, rigid, xyt};
+use crate::sensor::Pose2;
 
 /// Odometry poses by time, oldest first.
 #[derive(Debug, Clone, Default)]
@@ -21,6 +22,13 @@ impl OdometryBuffer {
             return;
         }
         self.samples.push_back((time_ns, pose));
+    }
+
+    /// Adds an odometry reading; one with a non-finite value is ignored.
+    pub fn push_reading(&mut self, time_ns: i64, reading: Pose2) {
+        if reading.is_finite() {
+            self.push(time_ns, reading.into());
+        }
     }
 
     /// Drops samples older than `time_ns`, keeping one before it.

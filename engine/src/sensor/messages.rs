@@ -74,6 +74,13 @@ pub struct Pose2 {
     pub theta: f64,
 }
 
+impl Pose2 {
+    /// All three values are finite: a reading a motion model can use.
+    pub fn is_finite(&self) -> bool {
+        self.x.is_finite() && self.y.is_finite() && self.theta.is_finite()
+    }
+}
+
 /// One sweep of a planar range finder (ROS `sensor_msgs/LaserScan`).
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct LaserScan {

@@ -157,10 +157,8 @@ impl LocalSlam {
     }
 
     fn keep_odometry(&mut self, time_ns: i64, pose: Pose2) {
-        if pose.x.is_finite() && pose.y.is_finite() && pose.theta.is_finite() {
-            self.odometry.push(time_ns, pose.into());
-            self.odometry.trim_before(time_ns - ODOMETRY_HISTORY_NS);
-        }
+        self.odometry.push_reading(time_ns, pose);
+        self.odometry.trim_before(time_ns - ODOMETRY_HISTORY_NS);
     }
 
     /// The motion model, to feed IMU and odometry.
