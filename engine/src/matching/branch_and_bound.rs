@@ -159,21 +159,133 @@ impl PrecomputedGrids {
         self.levels.iter().map(|l| l.values.len()).sum()
     }
 
-    /// Sum of the level's bytes under `cells` shifted by `offset`.
-    fn score(&self, depth: usize, cells: &[CellIndex], offset: (i32, i32)) -> u32 {
+    /// Sum of the level's bytes under the scan's cells shifted by `offset`.
+    fn score(&self, depth: usize, scan: &ScanCells, offset: (i32, i32)) -> u32 {
         let level = &self.levels[depth];
-        cells
-            .iter()
-            .map(|&(x, y)| u32::from(level.get((x + offset.0, y + offset.1))))
-            .sum()
+        match scan.linear_on(level, depth, offset, 0) {
+            Some((linear, base)) => linear
+                .iter()
+                .map(|&i| u32::from(level.values[(i + base) as usize]))
+                .sum(),
+            None => scan
+                .cells
+                .iter()
+                .map(|&(x, y)| u32::from(level.get((x + offset.0, y + offset.1))))
+                .sum(),
+        }
+    }
+
+    /// The scores of the four offsets `corner`, `corner + (0, step)`,
+    /// `corner + (step, 0)` and `corner + (step, step)`, in that order: a
+    /// candidate's children, read in one pass over the scan (neighbouring
+    /// bytes, mostly the same cache lines).
+    fn score_quad(
+        &self,
+        depth: usize,
+        scan: &ScanCells,
+        corner: (i32, i32),
+        step: i32,
+    ) -> [u32; 4] {
+        let level = &self.levels[depth];
+        let Some((linear, base)) = scan.linear_on(level, depth, corner, step) else {
+            return [(0, 0), (0, step), (step, 0), (step, step)]
+                .map(|(i, j)| self.score(depth, scan, (corner.0 + i, corner.1 + j)));
+        };
+        let (across, up) = (step as usize, step as usize * level.width as usize);
+        let mut sums = [0u32; 4];
+        for &i in linear {
+            let j = (i + base) as usize;
+            sums[0] += u32::from(level.values[j]);
+            sums[1] += u32::from(level.values[j + up]);
+            sums[2] += u32::from(level.values[j + across]);
+            sums[3] += u32::from(level.values[j + up + across]);
+        }
+        sums
     }
 }
 
-#[derive(Debug, Clone, Copy)]
+/// A scan's points at one rotation, as cells of the grid, with their
+/// bounding box and (filled as the search reaches each level) their
+/// indices on each level.
+struct ScanCells {
+    cells: Vec<CellIndex>,
+    min: CellIndex,
+    max: CellIndex,
+    linear: Vec<std::cell::OnceCell<Vec<isize>>>,
+}
+
+impl ScanCells {
+    /// If the cells shifted by `offset` to `offset + (reach, reach)` all
+    /// land on `level` (level `depth`), their row-major indices on it
+    /// (computed once per scan and level) and the index offset to add:
+    /// one add per cell instead of a bounds check per axis.
+    fn linear_on(
+        &self,
+        level: &Level,
+        depth: usize,
+        offset: (i32, i32),
+        reach: i32,
+    ) -> Option<(&[isize], isize)> {
+        let (dx, dy) = (offset.0 - level.x0, offset.1 - level.y0);
+        let inside = self.min.0 + dx >= 0
+            && self.max.0 + dx + reach < level.width
+            && self.min.1 + dy >= 0
+            && self.max.1 + dy + reach < level.height;
+        if !inside {
+            return None;
+        }
+        let width = level.width as isize;
+        let linear = self.linear[depth].get_or_init(|| {
+            self.cells
+                .iter()
+                .map(|&(x, y)| y as isize * width + x as isize)
+                .collect()
+        });
+        Some((linear, dy as isize * width + dx as isize))
+    }
+
+    fn new(grids: &PrecomputedGrids, pose: &Rigid2, points: &[Point2<f64>]) -> Self {
+        let cells: Vec<CellIndex> = points
+            .iter()
+            .map(|p| grids.limits.cell_of(&(pose * p)))
+            .collect();
+        let (min, max) = cells.iter().fold(
+            ((i32::MAX, i32::MAX), (i32::MIN, i32::MIN)),
+            |(lo, hi), &(x, y)| ((lo.0.min(x), lo.1.min(y)), (hi.0.max(x), hi.1.max(y))),
+        );
+        Self {
+            cells,
+            min,
+            max,
+            linear: (0..grids.levels.len())
+                .map(|_| Default::default())
+                .collect(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct Candidate {
     angle: usize,
     offset: (i32, i32),
     score: u32,
+}
+
+/// The search's order: a higher score first, then the lower angle, then
+/// the lower offset (the greatest candidate is searched first).
+impl Ord for Candidate {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        self.score
+            .cmp(&other.score)
+            .then(other.angle.cmp(&self.angle))
+            .then(other.offset.cmp(&self.offset))
+    }
+}
+
+impl PartialOrd for Candidate {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
 }
 
 /// A loop-closure match: pose (tracking → grid frame) and mean probability.
@@ -202,17 +314,10 @@ pub fn search(
     let step = angular_step(res, points);
     let n_angles = (cfg.angular_search_window_deg.to_radians() / step).ceil() as i32;
     let bound = (cfg.linear_search_window / res).ceil() as i32;
-    let scans: Vec<(f64, Vec<CellIndex>)> = (-n_angles..=n_angles)
+    let scans: Vec<(f64, ScanCells)> = (-n_angles..=n_angles)
         .map(|a| {
             let theta = t0 + f64::from(a) * step;
-            let t = rigid(x0, y0, theta);
-            (
-                theta,
-                points
-                    .iter()
-                    .map(|p| grids.limits.cell_of(&(t * p)))
-                    .collect(),
-            )
+            (theta, ScanCells::new(grids, &rigid(x0, y0, theta), points))
         })
         .collect();
     let top = grids.levels.len() - 1;
@@ -256,32 +361,31 @@ pub fn search(
 /// Depth-first branch and bound; returns the best leaf scoring above `floor`.
 fn branch(
     grids: &PrecomputedGrids,
-    scans: &[(f64, Vec<CellIndex>)],
-    mut candidates: Vec<Candidate>,
+    scans: &[(f64, ScanCells)],
+    candidates: Vec<Candidate>,
     depth: usize,
     bound: i32,
     floor: u32,
 ) -> Option<Candidate> {
     // Highest score first; ties broken by angle and offset so that the
-    // result does not depend on the sort's stability.
-    candidates.sort_unstable_by(|a, b| {
-        b.score
-            .cmp(&a.score)
-            .then(a.angle.cmp(&b.angle))
-            .then(a.offset.cmp(&b.offset))
-    });
+    // result does not depend on the order of the input. A heap, not a
+    // sort: the search stops at the first candidate under the floor (on
+    // aces about 1 in 5 of the top level's roots is expanded).
+    let mut candidates = std::collections::BinaryHeap::from(candidates);
     if depth == 0 {
-        return candidates.into_iter().next().filter(|c| c.score > floor);
+        return candidates.pop().filter(|c| c.score > floor);
     }
     let mut best: Option<Candidate> = None;
     let mut floor = floor;
     // The children tile the candidate's block with the next kept level's.
     let (coarse, fine) = (grids.levels[depth].shift, grids.levels[depth - 1].shift);
     let (step, per_axis) = (1i32 << fine, 1i32 << (coarse - fine));
-    for c in candidates {
+    while let Some(c) = candidates.pop() {
         if c.score <= floor {
             break;
         }
+        let scan = &scans[c.angle].1;
+        let quad = (per_axis == 2).then(|| grids.score_quad(depth - 1, scan, c.offset, step));
         let mut children = Vec::with_capacity((per_axis * per_axis) as usize);
         for i in 0..per_axis {
             for j in 0..per_axis {
@@ -289,7 +393,10 @@ fn branch(
                 if offset.0 > bound || offset.1 > bound {
                     continue;
                 }
-                let score = grids.score(depth - 1, &scans[c.angle].1, offset);
+                let score = match quad {
+                    Some(q) => q[(i * 2 + j) as usize],
+                    None => grids.score(depth - 1, scan, offset),
+                };
                 children.push(Candidate {
                     angle: c.angle,
                     offset,
@@ -324,11 +431,7 @@ pub fn exhaustive_search(
     };
     for a in -n_angles..=n_angles {
         let theta = t0 + f64::from(a) * step;
-        let t = rigid(x0, y0, theta);
-        let cells: Vec<CellIndex> = points
-            .iter()
-            .map(|p| grids.limits.cell_of(&(t * p)))
-            .collect();
+        let cells = ScanCells::new(grids, &rigid(x0, y0, theta), points);
         for ox in -bound..=bound {
             for oy in -bound..=bound {
                 let s = from_score(grids.score(0, &cells, (ox, oy)), points.len());
