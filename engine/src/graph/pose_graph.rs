@@ -162,6 +162,9 @@ pub struct PoseGraph {
     nodes: Vec<NodeState>,
     submaps: Vec<SubmapState>,
     constraints: Vec<GraphConstraint>,
+    /// Searches queued and not yet run, each with the number of constraints
+    /// there were when it was queued: where its constraint goes.
+    pending: Vec<(usize, Search)>,
     nodes_since_optimization: usize,
     /// Summary of the last optimisation.
     pub last_summary: OptimizeSummary,
@@ -185,6 +188,29 @@ pub struct GraphUpdate {
     pub optimized: Option<OptimizeSummary>,
 }
 
+/// Queued searches that make the graph run them without waiting for the
+/// worker to fall idle: a bound on how late a loop closure is reported.
+const MAX_PENDING_SEARCHES: usize = 64;
+
+/// Inserts each item at its index in `items` as it was before any of them
+/// (indices ascending; equal ones keep their order).
+fn insert_at<T>(items: &mut Vec<T>, placed: Vec<(usize, T)>) {
+    let len = items.len();
+    if placed.iter().all(|(at, _)| *at == len) {
+        items.extend(placed.into_iter().map(|(_, c)| c));
+        return;
+    }
+    let old = std::mem::replace(items, Vec::with_capacity(len + placed.len()));
+    let mut placed = placed.into_iter().peekable();
+    for (i, item) in old.into_iter().enumerate() {
+        while let Some((_, c)) = placed.next_if(|(at, _)| *at == i) {
+            items.push(c);
+        }
+        items.push(item);
+    }
+    items.extend(placed.map(|(_, c)| c));
+}
+
 fn diag(t: f64, r: f64) -> Matrix3<f64> {
     Matrix3::from_diagonal(&Vector3::new(t * t, t * t, r * r))
 }
@@ -197,6 +223,7 @@ impl PoseGraph {
             nodes: Vec::new(),
             submaps: Vec::new(),
             constraints: Vec::new(),
+            pending: Vec::new(),
             nodes_since_optimization: 0,
             last_summary: OptimizeSummary::default(),
         }
@@ -275,15 +302,16 @@ impl PoseGraph {
             global,
             points: input.points,
         });
-        let searches: Vec<Search> = (0..self.submaps.len())
-            .filter_map(|sid| self.sample_search(id, sid))
-            .collect();
-        update.loop_closures = self.search_loop_closures(&searches);
+        for sid in 0..self.submaps.len() {
+            self.queue_search(id, sid);
+        }
         self.nodes_since_optimization += 1;
         if self.cfg.optimize_every_n_nodes > 0
             && self.nodes_since_optimization >= self.cfg.optimize_every_n_nodes
         {
-            update.optimized = Some(self.optimize(false));
+            update = self.optimize(false);
+        } else if self.pending.len() >= MAX_PENDING_SEARCHES {
+            update.loop_closures = self.run_searches();
         }
         update
     }
@@ -298,67 +326,103 @@ impl PoseGraph {
         }
         self.submaps[sid].matchable =
             Some(MatchableSubmap::new(submap, &self.cfg.constraint_builder));
-        let searches: Vec<Search> = (0..self.nodes.len())
-            .filter_map(|nid| self.sample_search(nid, sid))
-            .collect();
-        update.loop_closures = self.search_loop_closures(&searches);
+        for nid in 0..self.nodes.len() {
+            self.queue_search(nid, sid);
+        }
+        if self.pending.len() >= MAX_PENDING_SEARCHES {
+            update.loop_closures = self.run_searches();
+        }
         update
     }
 
-    /// Whether to search node `nid` in submap `sid`: it must be finished,
-    /// not hold the node, be near it, and be sampled. Called in a fixed
-    /// order, since each call may advance the submap's sampler.
-    fn sample_search(&mut self, nid: usize, sid: usize) -> Option<Search> {
+    /// Runs the queued loop-closure searches now (the worker does when it
+    /// has nothing else to do): returns the closures found.
+    pub fn flush(&mut self) -> GraphUpdate {
+        GraphUpdate {
+            loop_closures: self.run_searches(),
+            optimized: None,
+        }
+    }
+
+    /// Queues a search of node `nid` in submap `sid` if it is due: the
+    /// submap must be finished, not hold the node, be near it, and be
+    /// sampled. Called in a fixed order, since each call may advance the
+    /// submap's sampler. The search runs later, in a batch (so that the
+    /// threads have more than one node's few searches to share), on what
+    /// the graph holds now: optimisation, the one thing that moves the
+    /// node's pose in the submap's frame, runs the queue first.
+    fn queue_search(&mut self, nid: usize, sid: usize) {
         let cb = &self.cfg.constraint_builder;
         let s = &mut self.submaps[sid];
         if s.matchable.is_none() || s.nodes.contains(&nid) {
-            return None;
+            return;
         }
         let submap_from_node = s.global.inverse() * self.nodes[nid].global;
         if submap_from_node.translation.vector.norm() > cb.max_constraint_distance
             || !s.sampler.pulse()
         {
-            return None;
+            return;
         }
-        Some(Search {
+        let search = Search {
             nid,
             sid,
             submap_from_node,
-        })
+        };
+        self.pending.push((self.constraints.len(), search));
     }
 
-    /// Runs the searches on the constraint builder's threads and adds a
-    /// constraint for each match, in the searches' order: the graph is the
-    /// same for any thread count.
-    fn search_loop_closures(&mut self, searches: &[Search]) -> Vec<(usize, usize, f64)> {
+    /// Runs the queued searches on the constraint builder's threads and
+    /// puts a constraint for each match where a search right away would
+    /// have put it: the graph is the same for any thread count and any
+    /// batching.
+    fn run_searches(&mut self) -> Vec<(usize, usize, f64)> {
+        if self.pending.is_empty() {
+            return Vec::new();
+        }
+        let pending = std::mem::take(&mut self.pending);
         let cb = &self.cfg.constraint_builder;
         let (nodes, submaps) = (&self.nodes, &self.submaps);
-        let found = parallel::map_in_order(searches, cb.threads, |q| {
+        let found = parallel::map_in_order(&pending, cb.threads, |(_, q)| {
             let matchable = submaps[q.sid].matchable.as_ref()?;
             match_node(matchable, &q.submap_from_node, &nodes[q.nid].points, cb)
         });
         let mut closures = Vec::new();
-        for (q, found) in searches.iter().zip(found) {
+        let mut placed = Vec::new();
+        for ((at, q), found) in pending.iter().zip(found) {
             let Some(found) = found else { continue };
-            self.constraints.push(GraphConstraint {
-                kind: ConstraintKind::LoopClosure,
-                a: Var::Submap(q.sid),
-                b: Var::Node(q.nid),
-                relative: found.relative,
-                information: diag(
-                    cb.loop_closure_translation_weight,
-                    cb.loop_closure_rotation_weight,
-                ),
-                score: found.score,
-            });
+            placed.push((
+                *at,
+                GraphConstraint {
+                    kind: ConstraintKind::LoopClosure,
+                    a: Var::Submap(q.sid),
+                    b: Var::Node(q.nid),
+                    relative: found.relative,
+                    information: diag(
+                        cb.loop_closure_translation_weight,
+                        cb.loop_closure_rotation_weight,
+                    ),
+                    score: found.score,
+                },
+            ));
             closures.push((q.nid, q.sid, found.score));
         }
+        insert_at(&mut self.constraints, placed);
         closures
     }
 
     /// Runs sparse pose adjustment over all submaps and nodes; the first
     /// submap is held fixed.
-    pub fn optimize(&mut self, final_run: bool) -> OptimizeSummary {
+    /// Runs the queued searches first: their nodes' poses in the submaps'
+    /// frames were taken before the poses move.
+    pub fn optimize(&mut self, final_run: bool) -> GraphUpdate {
+        let loop_closures = self.run_searches();
+        GraphUpdate {
+            loop_closures,
+            optimized: Some(self.optimize_now(final_run)),
+        }
+    }
+
+    fn optimize_now(&mut self, final_run: bool) -> OptimizeSummary {
         self.nodes_since_optimization = 0;
         let ns = self.submaps.len();
         let index = |v: Var| match v {
@@ -437,5 +501,104 @@ impl PoseGraph {
             .filter_map(|s| s.matchable.as_ref())
             .map(|m| m.grids.memory_bytes())
             .sum()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::matching::branch_and_bound::BranchAndBoundConfig;
+    use crate::matching::least_squares::tests::{room_grid, room_points};
+
+    #[test]
+    fn insert_at_puts_each_item_where_it_was_due() {
+        let mut items = vec!['a', 'b', 'c'];
+        insert_at(&mut items, vec![(0, 'x'), (2, 'y'), (2, 'z'), (3, 'w')]);
+        assert_eq!(items, ['x', 'a', 'b', 'y', 'z', 'c', 'w']);
+        insert_at(&mut items, vec![(7, 'v')]);
+        assert_eq!(items.last(), Some(&'v'));
+    }
+
+    /// A finished submap of the room, and nodes moving through it, each
+    /// inserted into a second submap, so that every node is matched
+    /// against the first.
+    fn room_inputs() -> (Arc<Submap>, Vec<NodeInput>) {
+        let submap = Arc::new(Submap {
+            id: 0,
+            local_pose: Rigid2::identity(),
+            grid: Arc::new(room_grid()),
+            num_range_data: 10,
+            finished: true,
+        });
+        let nodes = (0..20)
+            .map(|i| {
+                let f = f64::from(i);
+                // The local poses drift off the room's, as local SLAM's do.
+                let truth = rigid(0.02 * f, -0.01 * f, 0.004 * f);
+                let drifted = rigid(0.025 * f, -0.012 * f, 0.005 * f);
+                NodeInput {
+                    time_ns: i64::from(i) * 100_000_000,
+                    local_pose: drifted,
+                    points: Arc::new(room_points().iter().map(|p| truth.inverse() * p).collect()),
+                    inserted_into: vec![(usize::from(i > 0), Rigid2::identity())],
+                    odometry_from_previous: None,
+                    motion_information: None,
+                }
+            })
+            .collect();
+        (submap, nodes)
+    }
+
+    #[test]
+    fn batched_searches_give_the_graph_that_searches_at_once_give() {
+        let cfg = PoseGraphConfig {
+            optimize_every_n_nodes: 7,
+            constraint_builder: ConstraintBuilderConfig {
+                sampling_ratio: 1.0,
+                threads: 1,
+                fast_correlative: BranchAndBoundConfig {
+                    linear_search_window: 0.5,
+                    angular_search_window_deg: 10.0,
+                    branch_and_bound_depth: 4,
+                    level_step: 1,
+                },
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        // `flush_each`: every search runs as its node arrives (as the
+        // worker does when it keeps up); otherwise they wait for the
+        // optimisation, while later nodes' constraints go in.
+        let run = |flush_each: bool| {
+            let (submap, nodes) = room_inputs();
+            let mut graph = PoseGraph::new(cfg.clone());
+            let mut closures = Vec::new();
+            for (i, node) in nodes.into_iter().enumerate() {
+                closures.extend(graph.add_node(node).loop_closures);
+                if i == 0 {
+                    closures.extend(graph.finish_submap(submap.clone()).loop_closures);
+                }
+                if flush_each {
+                    closures.extend(graph.flush().loop_closures);
+                }
+            }
+            closures.extend(graph.optimize(true).loop_closures);
+            let c = graph.constraints();
+            let order: Vec<String> = c
+                .iter()
+                .map(|c| format!("{:?} {:?}-{:?}", c.kind, c.a, c.b))
+                .collect();
+            (closures, order, format!("{c:?}"), graph.node_poses())
+        };
+        let (at_once, batched) = (run(true), run(false));
+        assert_eq!(
+            at_once.0.len(),
+            19,
+            "every node but the first closes a loop"
+        );
+        assert_eq!(at_once.0, batched.0);
+        assert_eq!(at_once.1, batched.1, "the constraints' order");
+        assert!(at_once.2 == batched.2, "the constraints' values differ");
+        assert_eq!(at_once.3, batched.3, "the optimised poses, to the bit");
     }
 }

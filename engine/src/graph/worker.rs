@@ -6,7 +6,7 @@
 //! however the two threads are scheduled.
 
 use std::sync::Arc;
-use std::sync::mpsc::{Receiver, Sender, channel};
+use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
 use std::thread::JoinHandle;
 
 use super::optimizer::OptimizeSummary;
@@ -75,18 +75,27 @@ impl GraphWorker {
             .name("mapwright-pose-graph".into())
             .spawn(move || {
                 let mut graph = PoseGraph::new(cfg);
-                for input in rx {
+                loop {
+                    // Idle: run the searches queued so far before waiting.
+                    let input = match rx.try_recv() {
+                        Ok(input) => input,
+                        Err(TryRecvError::Empty) => {
+                            let update = graph.flush();
+                            report(&graph, update, &out_tx);
+                            match rx.recv() {
+                                Ok(input) => input,
+                                Err(_) => break,
+                            }
+                        }
+                        Err(TryRecvError::Disconnected) => break,
+                    };
                     let update = match input {
                         Input::Node(n) => graph.add_node(*n),
                         Input::SubmapFinished(s) => graph.finish_submap(s),
                     };
                     report(&graph, update, &out_tx);
                 }
-                let summary = graph.optimize(true);
-                let update = GraphUpdate {
-                    loop_closures: vec![],
-                    optimized: Some(summary),
-                };
+                let update = graph.optimize(true);
                 report(&graph, update, &out_tx);
                 graph
             })?;
