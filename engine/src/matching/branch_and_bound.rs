@@ -358,6 +358,22 @@ pub fn search(
     })
 }
 
+/// Candidates to take greatest first.
+enum Ordered {
+    Heap(std::collections::BinaryHeap<Candidate>),
+    /// Ascending: taken from the back.
+    Sorted(Vec<Candidate>),
+}
+
+impl Ordered {
+    fn pop(&mut self) -> Option<Candidate> {
+        match self {
+            Self::Heap(heap) => heap.pop(),
+            Self::Sorted(sorted) => sorted.pop(),
+        }
+    }
+}
+
 /// Depth-first branch and bound; returns the best leaf scoring above `floor`.
 fn branch(
     grids: &PrecomputedGrids,
@@ -367,14 +383,21 @@ fn branch(
     bound: i32,
     floor: u32,
 ) -> Option<Candidate> {
-    // Highest score first; ties broken by angle and offset so that the
-    // result does not depend on the order of the input. A heap, not a
-    // sort: the search stops at the first candidate under the floor (on
-    // aces about 1 in 5 of the top level's roots is expanded).
-    let mut candidates = std::collections::BinaryHeap::from(candidates);
     if depth == 0 {
-        return candidates.pop().filter(|c| c.score > floor);
+        return candidates.into_iter().max().filter(|c| c.score > floor);
     }
+    // Highest score first; ties broken by angle and offset so that the
+    // result does not depend on the order of the input. The top level's
+    // thousands of roots go into a heap: the search stops at the first
+    // under the floor (on aces about 1 in 5 is expanded); a candidate's
+    // few children are sorted.
+    let mut candidates = if candidates.len() > 16 {
+        Ordered::Heap(std::collections::BinaryHeap::from(candidates))
+    } else {
+        let mut sorted = candidates;
+        sorted.sort_unstable();
+        Ordered::Sorted(sorted)
+    };
     let mut best: Option<Candidate> = None;
     let mut floor = floor;
     // The children tile the candidate's block with the next kept level's.
