@@ -195,14 +195,14 @@ const MAX_PENDING_SEARCHES: usize = 64;
 /// Inserts each item at its index in `items` as it was before any of them
 /// (indices ascending; equal ones keep their order).
 fn insert_at<T>(items: &mut Vec<T>, placed: Vec<(usize, T)>) {
-    let len = items.len();
-    if placed.iter().all(|(at, _)| *at == len) {
-        items.extend(placed.into_iter().map(|(_, c)| c));
+    // Only the items from the first index on move: the queued searches are
+    // recent, so that is the end of the list, not all of it.
+    let Some(first) = placed.first().map(|(at, _)| *at) else {
         return;
-    }
-    let old = std::mem::replace(items, Vec::with_capacity(len + placed.len()));
+    };
+    let tail = items.split_off(first.min(items.len()));
     let mut placed = placed.into_iter().peekable();
-    for (i, item) in old.into_iter().enumerate() {
+    for (i, item) in (first..).zip(tail) {
         while let Some((_, c)) = placed.next_if(|(at, _)| *at == i) {
             items.push(c);
         }

@@ -227,7 +227,9 @@ impl ScanCells {
         reach: i32,
     ) -> Option<(&[isize], isize)> {
         let (dx, dy) = (offset.0 - level.x0, offset.1 - level.y0);
-        let inside = self.min.0 + dx >= 0
+        // (An empty scan's box is inverted, i32::MAX to i32::MIN.)
+        let inside = !self.cells.is_empty()
+            && self.min.0 + dx >= 0
             && self.max.0 + dx + reach < level.width
             && self.min.1 + dy >= 0
             && self.max.1 + dy + reach < level.height;
