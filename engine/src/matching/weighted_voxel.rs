@@ -27,7 +27,7 @@ use nalgebra::{Matrix3, Point2, Vector2, Vector3};
 
 use crate::geometry::Rigid2;
 use crate::grid::{MAX_PROBABILITY, ProbabilityGrid};
-use crate::sensor::filters::voxel_key;
+use crate::sensor::filters::{AdaptiveVoxelConfig, coarsest_keeping, voxel_key};
 
 /// How the screened centroids are cut down to the target count.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -43,6 +43,11 @@ pub enum Resampling {
     /// constrained alike — the points a 30 % cut can least spare (a
     /// corridor's end walls, far walls seen at a slant) go last.
     Stability,
+    /// Spread in space, as the baseline's adaptive voxel filter spreads its
+    /// points: the heaviest centroid of each coarse voxel, at the coarsest
+    /// edge (at most the adaptive filter's 0.5 m) that keeps the target,
+    /// then the heaviest of those down to the target.
+    Spatial,
 }
 
 /// Weighted voxel filter parameters.
@@ -319,6 +324,7 @@ fn screen(
             Resampling::TopK => heaviest(&kept, weights, cfg.target_points),
             Resampling::Systematic => systematic(&kept, weights, cfg.target_points),
             Resampling::Stability => stable(&kept, centroids, normal, cfg.target_points),
+            Resampling::Spatial => spread(&kept, weights, centroids, cfg.target_points),
         };
     }
     if kept.len() < floor {
@@ -421,6 +427,35 @@ fn heaviest(candidates: &[usize], weights: &[f64], k: usize) -> Vec<usize> {
     by_weight.truncate(k);
     by_weight.sort_unstable();
     by_weight
+}
+
+/// The heaviest of `candidates` in each voxel of the coarsest edge that
+/// keeps `k` (the adaptive voxel filter's search), cut to the `k` heaviest.
+fn spread(
+    candidates: &[usize],
+    weights: &[f64],
+    centroids: &[Point2<f64>],
+    k: usize,
+) -> Vec<usize> {
+    let heaviest_per_voxel = |edge: f64| {
+        let mut best: HashMap<(i64, i64), usize> = HashMap::with_capacity(candidates.len());
+        for &i in candidates {
+            best.entry(voxel_key(&centroids[i], edge))
+                .and_modify(|b| {
+                    if weights[i] > weights[*b] {
+                        *b = i;
+                    }
+                })
+                .or_insert(i);
+        }
+        best.into_values().collect::<Vec<usize>>()
+    };
+    let max_edge = AdaptiveVoxelConfig::default().max_length;
+    heaviest(
+        &coarsest_keeping(max_edge, k, heaviest_per_voxel),
+        weights,
+        k,
+    )
 }
 
 /// Systematic resampling of `k` draws from `candidates` by weight, each
@@ -551,6 +586,7 @@ mod tests {
             Resampling::Systematic,
             Resampling::TopK,
             Resampling::Stability,
+            Resampling::Spatial,
         ] {
             let c = WeightedVoxelConfig {
                 target_points: 100,
@@ -623,5 +659,39 @@ mod tests {
         let first = kept.iter().filter(|&&i| i < 500).count();
         assert_eq!(kept.len(), 100);
         assert!((first as i64 - 25).abs() <= 1, "{first}");
+    }
+
+    #[test]
+    fn spatial_screening_spreads_points_evenly_in_space() {
+        // A 10 m wall: its near 5 m sampled every 5 cm (100 centroids), its
+        // far 5 m every 25 cm (20). Cut to 30, systematic resampling keeps
+        // them in proportion to the centroids (25 near, 5 far); spreading
+        // in space keeps them in proportion to the length (about 15 each).
+        let scan: Vec<Point2<f64>> = (0..100)
+            .map(|i| 0.025 + 0.05 * i as f64)
+            .chain((0..20).map(|i| 5.125 + 0.25 * i as f64))
+            .map(|x| Point2::new(x, 0.5))
+            .collect();
+        let far = |resampling| {
+            let c = WeightedVoxelConfig {
+                target_points: 30,
+                min_points: 20,
+                support_points: 1,
+                resampling,
+                ..cfg()
+            };
+            let kept = weighted_voxel_filter(&scan, None, &Rigid2::identity(), &c).0;
+            assert_eq!(
+                (kept.voxels, kept.points.len()),
+                (120, 30),
+                "{resampling:?}"
+            );
+            kept.points.iter().filter(|p| p.x > 5.0).count()
+        };
+        let (systematic, spatial) = (far(Resampling::Systematic), far(Resampling::Spatial));
+        assert!(
+            systematic <= 6 && (12..=18).contains(&spatial),
+            "far centroids kept: {systematic} systematic, {spatial} spatial"
+        );
     }
 }

@@ -150,19 +150,33 @@ pub fn adaptive_voxel_filter(
     if points.len() <= config.min_num_points {
         return points;
     }
-    let mut result = voxel_filter(&points, config.max_length);
-    if result.len() >= config.min_num_points {
+    coarsest_keeping(config.max_length, config.min_num_points, |edge| {
+        voxel_filter(&points, edge)
+    })
+}
+
+/// Cartographer's search for the coarsest voxel edge: `filter(edge)` at
+/// `max_length`, else halving the edge until at least `min_points` are
+/// kept and bisecting up to within 10 % of the edge. Returns the coarsest
+/// result found, or the finest tried if none keeps enough.
+pub fn coarsest_keeping<T>(
+    max_length: f64,
+    min_points: usize,
+    filter: impl Fn(f64) -> Vec<T>,
+) -> Vec<T> {
+    let mut result = filter(max_length);
+    if result.len() >= min_points {
         return result;
     }
-    let mut high = config.max_length;
-    while high > 1e-2 * config.max_length {
+    let mut high = max_length;
+    while high > 1e-2 * max_length {
         let mut low = high / 2.0;
-        result = voxel_filter(&points, low);
-        if result.len() >= config.min_num_points {
+        result = filter(low);
+        if result.len() >= min_points {
             while (high - low) / low > 1e-1 {
                 let mid = (low + high) / 2.0;
-                let candidate = voxel_filter(&points, mid);
-                if candidate.len() >= config.min_num_points {
+                let candidate = filter(mid);
+                if candidate.len() >= min_points {
                     low = mid;
                     result = candidate;
                 } else {
