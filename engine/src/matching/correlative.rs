@@ -73,17 +73,12 @@ pub fn search(
             .iter()
             .all(|&(x, y)| x - n >= 0 && y - n >= 0 && x + n < l.width && y + n < l.height);
         if inside {
-            // Point by point, the (2n+1)² neighbourhood is 2n+1 contiguous
-            // row slices: cache-friendly and free of per-cell bounds checks.
             let width = l.width as usize;
-            for &(x, y) in &cells {
-                let corner = ((y - n) as usize) * width + (x - n) as usize;
-                for (dy, acc) in sums.chunks_exact_mut(side).enumerate() {
-                    let row = &raw[corner + dy * width..corner + dy * width + side];
-                    for (a, &v) in acc.iter_mut().zip(row) {
-                        *a += u64::from(raw_weight(v));
-                    }
+            match side {
+                5 if cells.len() <= MAX_POINTS_U32 => {
+                    accumulate::<5>(&cells, raw, width, n, &mut sums)
                 }
+                _ => accumulate_any(&cells, raw, width, n, side, &mut sums),
             }
         } else {
             for dy in -n..=n {
@@ -127,6 +122,59 @@ pub fn search(
     best
 }
 
+/// Point by point, the (2n+1)² neighbourhood is 2n+1 contiguous row
+/// slices: cache-friendly and free of per-cell bounds checks. Every cell of
+/// the neighbourhoods must lie on the grid.
+fn accumulate_any(
+    cells: &[(i32, i32)],
+    raw: &[u16],
+    width: usize,
+    n: i32,
+    side: usize,
+    sums: &mut [u64],
+) {
+    for &(x, y) in cells {
+        let corner = ((y - n) as usize) * width + (x - n) as usize;
+        for (dy, acc) in sums.chunks_exact_mut(side).enumerate() {
+            let row = &raw[corner + dy * width..corner + dy * width + side];
+            for (a, &v) in acc.iter_mut().zip(row) {
+                *a += u64::from(raw_weight(v));
+            }
+        }
+    }
+}
+
+/// The most points whose summed raw weights fit a `u32`.
+const MAX_POINTS_U32: usize = (u32::MAX / u16::MAX as u32) as usize;
+
+/// [`accumulate_any`] for a window known at compile time (the default
+/// 0.1 m at 5 cm: 5 × 5) and at most [`MAX_POINTS_U32`] points: the
+/// compiler unrolls it and vectorises the `u32` sums.
+fn accumulate<const SIDE: usize>(
+    cells: &[(i32, i32)],
+    raw: &[u16],
+    width: usize,
+    n: i32,
+    sums: &mut [u64],
+) {
+    let mut acc = [[0u32; SIDE]; SIDE];
+    for &(x, y) in cells {
+        let corner = ((y - n) as usize) * width + (x - n) as usize;
+        for (dy, acc) in acc.iter_mut().enumerate() {
+            let start = corner + dy * width;
+            let row = &raw[start..start + SIDE];
+            for (a, &v) in acc.iter_mut().zip(row) {
+                *a += raw_weight(v);
+            }
+        }
+    }
+    for (out, a) in sums.chunks_exact_mut(SIDE).zip(&acc) {
+        for (o, &a) in out.iter_mut().zip(a) {
+            *o = u64::from(a);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -149,5 +197,29 @@ mod tests {
             "{x} {y} {t}"
         );
         assert!(score > 0.5);
+    }
+
+    #[test]
+    fn the_fixed_window_sums_equal_the_general_ones() {
+        // Pseudo-random raw cells (any u16, the update marker included) and
+        // cells whose 5 × 5 neighbourhoods lie on a 40 × 30 grid.
+        let mut state = 12345u64;
+        let mut next = move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 33) as u32
+        };
+        let (width, height) = (40usize, 30usize);
+        let raw: Vec<u16> = (0..width * height).map(|_| next() as u16).collect();
+        let cells: Vec<(i32, i32)> = (0..500)
+            .map(|_| (2 + (next() % 36) as i32, 2 + (next() % 26) as i32))
+            .collect();
+        let mut general = vec![0u64; 25];
+        accumulate_any(&cells, &raw, width, 2, 5, &mut general);
+        let mut fixed = vec![7u64; 25];
+        accumulate::<5>(&cells, &raw, width, 2, &mut fixed);
+        assert_eq!(fixed, general);
+        assert!(general.iter().all(|&s| s > 0));
     }
 }
