@@ -82,10 +82,24 @@ fn probability_to_value(p: f32) -> u16 {
     1 + (scaled * f32::from(MAX_VALUE - 1)).round() as u16
 }
 
-fn value_to_probability(v: u16) -> f32 {
-    let scaled = f32::from(v - 1) / f32::from(MAX_VALUE - 1);
+const fn value_to_probability(v: u16) -> f32 {
+    let scaled = (v - 1) as f32 / (MAX_VALUE - 1) as f32;
     MIN_PROBABILITY + scaled * (MAX_PROBABILITY - MIN_PROBABILITY)
 }
+
+/// `1 − probability` for every cell value, unknown at the highest cost
+/// (`1 − MIN_PROBABILITY`): the least-squares matcher reads 16 cells per
+/// point and iteration, and a grid holds few distinct values, so the
+/// table's used entries stay in cache.
+static CORRESPONDENCE_COST: [f64; MAX_VALUE as usize + 1] = {
+    let mut table = [1.0 - MIN_PROBABILITY as f64; MAX_VALUE as usize + 1];
+    let mut v = 1;
+    while v <= MAX_VALUE {
+        table[v as usize] = 1.0 - value_to_probability(v) as f64;
+        v += 1;
+    }
+    table
+};
 
 fn odds(p: f32) -> f32 {
     p / (1.0 - p)
@@ -165,6 +179,37 @@ impl ProbabilityGrid {
     #[inline]
     pub fn probability_or_min(&self, c: CellIndex) -> f32 {
         self.probability(c).unwrap_or(MIN_PROBABILITY)
+    }
+
+    /// `1 − probability_or_min(c)`: the correspondence cost the
+    /// least-squares matcher interpolates.
+    #[inline]
+    pub fn correspondence_cost(&self, c: CellIndex) -> f64 {
+        match self.index(c) {
+            Some(i) => CORRESPONDENCE_COST[usize::from(self.cells[i] & MAX_VALUE)],
+            None => 1.0 - f64::from(MIN_PROBABILITY),
+        }
+    }
+
+    /// [`Self::correspondence_cost`] of the 4 × 4 cells from `corner` up,
+    /// by row (y) then column (x): the bicubic interpolation's support,
+    /// read as four row slices where it lies on the grid.
+    #[inline]
+    pub fn correspondence_costs_4x4(&self, corner: CellIndex) -> [[f64; 4]; 4] {
+        let l = &self.limits;
+        let (x, y) = corner;
+        if x >= 0 && y >= 0 && x + 4 <= l.width && y + 4 <= l.height {
+            let width = l.width as usize;
+            let start = y as usize * width + x as usize;
+            std::array::from_fn(|j| {
+                let row = &self.cells[start + j * width..start + j * width + 4];
+                std::array::from_fn(|i| CORRESPONDENCE_COST[usize::from(row[i] & MAX_VALUE)])
+            })
+        } else {
+            std::array::from_fn(|j| {
+                std::array::from_fn(|i| self.correspondence_cost((x + i as i32, y + j as i32)))
+            })
+        }
     }
 
     /// The raw cell values, row-major (value 0 unknown, else
@@ -317,6 +362,35 @@ impl ProbabilityGrid {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn correspondence_costs_are_one_minus_probability_on_and_off_the_grid() {
+        let mut g = ProbabilityGrid::new(Point2::origin(), 0.1, 6, 5);
+        for (k, value) in [(0, 0.12f32), (3, 0.5), (7, 0.9), (11, 0.33), (29, 0.71)] {
+            let (x, y) = (k % 6, k / 6);
+            g.set_probability_at(&g.limits().center_of((x, y)), value);
+        }
+        let expected = |c| 1.0 - f64::from(g.probability_or_min(c));
+        // Every corner whose block is on the grid, straddles an edge or
+        // lies off it; unknown cells cost 1 − MIN_PROBABILITY.
+        for cy in -5..=6 {
+            for cx in -5..=7 {
+                let block = g.correspondence_costs_4x4((cx, cy));
+                for (j, row) in block.iter().enumerate() {
+                    for (i, &cost) in row.iter().enumerate() {
+                        let c = (cx + i as i32, cy + j as i32);
+                        assert_eq!(cost.to_bits(), expected(c).to_bits(), "{c:?}");
+                        assert_eq!(cost.to_bits(), g.correspondence_cost(c).to_bits());
+                    }
+                }
+            }
+        }
+        assert_eq!(
+            g.correspondence_cost((2, 2)),
+            1.0 - f64::from(MIN_PROBABILITY)
+        );
+        assert!((g.correspondence_cost((1, 1)) - 0.1).abs() < 1e-4);
+    }
 
     #[test]
     fn odds_updates_and_clamping() {

@@ -5,12 +5,6 @@
 
 use crate::grid::{ProbabilityGrid, floor_i32};
 
-/// Correspondence cost of a cell, unknown = the maximum cost.
-#[inline]
-fn cost(grid: &ProbabilityGrid, x: i32, y: i32) -> f64 {
-    1.0 - f64::from(grid.probability_or_min((x, y)))
-}
-
 /// Catmull–Rom cubic through p0..p3 at t ∈ [0, 1] between p1 and p2; value
 /// and derivative.
 #[inline]
@@ -33,15 +27,10 @@ pub fn cost_and_gradient(grid: &ProbabilityGrid, x: f64, y: f64) -> (f64, f64, f
     let v = (y - l.origin_y) / l.resolution - 0.5;
     let (iu, iv) = (floor_i32(u), floor_i32(v));
     let (tu, tv) = (u - f64::from(iu), v - f64::from(iv));
+    let costs = grid.correspondence_costs_4x4((iu - 1, iv - 1));
     let mut rows = [0.0; 4];
     let mut drows = [0.0; 4];
-    for (j, dy) in (-1..=2).enumerate() {
-        let p = [
-            cost(grid, iu - 1, iv + dy),
-            cost(grid, iu, iv + dy),
-            cost(grid, iu + 1, iv + dy),
-            cost(grid, iu + 2, iv + dy),
-        ];
+    for (j, p) in costs.into_iter().enumerate() {
         let (f, df) = cubic(p, tu);
         rows[j] = f;
         drows[j] = df;
