@@ -89,8 +89,8 @@ const fn value_to_probability(v: u16) -> f32 {
 
 /// `1 − probability` for every cell value, unknown at the highest cost
 /// (`1 − MIN_PROBABILITY`): the least-squares matcher reads 16 cells per
-/// point and iteration, and a grid holds few distinct values, so the
-/// table's used entries stay in cache.
+/// point and iteration, and a lookup costs less than the conversion's
+/// division (on aces the interpolation's samples fell by a fifth with it).
 static CORRESPONDENCE_COST: [f64; MAX_VALUE as usize + 1] = {
     let mut table = [1.0 - MIN_PROBABILITY as f64; MAX_VALUE as usize + 1];
     let mut v = 1;
