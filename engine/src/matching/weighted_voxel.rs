@@ -490,6 +490,22 @@ mod tests {
         WeightedVoxelConfig::default()
     }
 
+    /// Cut to `target_points` (floor `min_points`), every voxel fully
+    /// supported: only the resampling decides.
+    fn every_voxel_alike(
+        target_points: usize,
+        min_points: usize,
+        resampling: Resampling,
+    ) -> WeightedVoxelConfig {
+        WeightedVoxelConfig {
+            target_points,
+            min_points,
+            support_points: 1,
+            resampling,
+            ..cfg()
+        }
+    }
+
     #[test]
     fn centroids_and_counts() {
         let pts = [
@@ -627,13 +643,7 @@ mod tests {
                 .count()
         };
         let kept = |resampling| {
-            let c = WeightedVoxelConfig {
-                target_points: 100,
-                min_points: 50,
-                support_points: 1,
-                resampling,
-                ..cfg()
-            };
+            let c = every_voxel_alike(100, 50, resampling);
             weighted_voxel_filter(&scan, None, &Rigid2::identity(), &c).0
         };
         let (systematic, stable) = (kept(Resampling::Systematic), kept(Resampling::Stability));
@@ -673,13 +683,7 @@ mod tests {
             .map(|x| Point2::new(x, 0.5))
             .collect();
         let far = |resampling| {
-            let c = WeightedVoxelConfig {
-                target_points: 30,
-                min_points: 20,
-                support_points: 1,
-                resampling,
-                ..cfg()
-            };
+            let c = every_voxel_alike(30, 20, resampling);
             let kept = weighted_voxel_filter(&scan, None, &Rigid2::identity(), &c).0;
             assert_eq!(
                 (kept.voxels, kept.points.len()),
