@@ -76,7 +76,7 @@ pub fn search(
             let width = l.width as usize;
             match side {
                 5 if cells.len() <= MAX_POINTS_U32 => {
-                    accumulate::<5>(&cells, raw, width, n, &mut sums)
+                    accumulate::<5>(&cells, raw, width, &mut sums)
                 }
                 _ => accumulate_any(&cells, raw, width, n, side, &mut sums),
             }
@@ -154,9 +154,9 @@ fn accumulate<const SIDE: usize>(
     cells: &[(i32, i32)],
     raw: &[u16],
     width: usize,
-    n: i32,
     sums: &mut [u64],
 ) {
+    let n = (SIDE / 2) as i32;
     let mut acc = [[0u32; SIDE]; SIDE];
     for &(x, y) in cells {
         let corner = ((y - n) as usize) * width + (x - n) as usize;
@@ -218,7 +218,7 @@ mod tests {
         let mut general = vec![0u64; 25];
         accumulate_any(&cells, &raw, width, 2, 5, &mut general);
         let mut fixed = vec![7u64; 25];
-        accumulate::<5>(&cells, &raw, width, 2, &mut fixed);
+        accumulate::<5>(&cells, &raw, width, &mut fixed);
         assert_eq!(fixed, general);
         assert!(general.iter().all(|&s| s > 0));
     }
