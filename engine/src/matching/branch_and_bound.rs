@@ -177,8 +177,8 @@ impl PrecomputedGrids {
 
     /// The scores of the four offsets `corner`, `corner + (0, step)`,
     /// `corner + (step, 0)` and `corner + (step, step)`, in that order: a
-    /// candidate's children, read in one pass over the scan (neighbouring
-    /// bytes, mostly the same cache lines).
+    /// candidate's children, or four roots, read in one pass over the scan
+    /// (neighbouring bytes, mostly the same cache lines).
     fn score_quad(
         &self,
         depth: usize,
@@ -187,18 +187,36 @@ impl PrecomputedGrids {
         step: i32,
     ) -> [u32; 4] {
         let level = &self.levels[depth];
-        let Some((linear, base)) = scan.linear_on(level, depth, corner, step) else {
-            return [(0, 0), (0, step), (step, 0), (step, step)]
-                .map(|(i, j)| self.score(depth, scan, (corner.0 + i, corner.1 + j)));
-        };
         let (across, up) = (step as usize, step as usize * level.width as usize);
         let mut sums = [0u32; 4];
-        for &i in linear {
-            let j = (i + base) as usize;
+        let add_block = |sums: &mut [u32; 4], j: usize| {
             sums[0] += u32::from(level.values[j]);
             sums[1] += u32::from(level.values[j + up]);
             sums[2] += u32::from(level.values[j + across]);
             sums[3] += u32::from(level.values[j + up + across]);
+        };
+        if let Some((linear, base)) = scan.linear_on(level, depth, corner, step) {
+            for &i in linear {
+                add_block(&mut sums, (i + base) as usize);
+            }
+            return sums;
+        }
+        // Some cells leave the level: one bounds check per cell for its
+        // four reads, and a check per read only at the level's edges.
+        let (w, h) = (level.width as u32, level.height as u32);
+        for &(x, y) in &scan.cells {
+            let (lx, ly) = (x + corner.0 - level.x0, y + corner.1 - level.y0);
+            let (far_x, far_y) = ((lx + step) as u32, (ly + step) as u32);
+            if (lx as u32) < w && far_x < w && (ly as u32) < h && far_y < h {
+                add_block(&mut sums, ly as usize * level.width as usize + lx as usize);
+            } else {
+                let c = (x + corner.0, y + corner.1);
+                let edge = [(0, 0), (0, step), (step, 0), (step, step)]
+                    .map(|(i, j)| u32::from(level.get((c.0 + i, c.1 + j))));
+                for (sum, v) in sums.iter_mut().zip(edge) {
+                    *sum += v;
+                }
+            }
         }
         sums
     }
@@ -324,20 +342,29 @@ pub fn search(
         .collect();
     let top = grids.levels.len() - 1;
     let width = 1i32 << grids.levels[top].shift;
+    // The roots tile the window with the coarsest level's blocks, scored
+    // four at a time as if they were the children of coarser candidates;
+    // those past the window are dropped, as `branch` drops such children.
     let mut roots = Vec::new();
     for (angle, (_, cells)) in scans.iter().enumerate() {
         let mut ox = -bound;
         while ox <= bound {
             let mut oy = -bound;
             while oy <= bound {
-                roots.push(Candidate {
-                    angle,
-                    offset: (ox, oy),
-                    score: grids.score(top, cells, (ox, oy)),
-                });
-                oy += width;
+                let quad = grids.score_quad(top, cells, (ox, oy), width);
+                for (k, score) in quad.into_iter().enumerate() {
+                    let offset = (ox + width * (k as i32 / 2), oy + width * (k as i32 % 2));
+                    if offset.0 <= bound && offset.1 <= bound {
+                        roots.push(Candidate {
+                            angle,
+                            offset,
+                            score,
+                        });
+                    }
+                }
+                oy += 2 * width;
             }
-            ox += width;
+            ox += 2 * width;
         }
     }
     let n = points.len();
@@ -494,6 +521,58 @@ mod tests {
             let exhaustive = exhaustive_search(&grids, &start, &pts, &cfg);
             let bnb = search(&grids, &start, &pts, 0.0, &cfg).expect("a match above 0");
             prop_assert!((bnb.score - exhaustive.score).abs() < 1e-12, "{} vs {}", bnb.score, exhaustive.score);
+        }
+    }
+
+    #[test]
+    fn quads_score_as_four_single_offsets_on_and_off_every_level() {
+        // Pseudo-random cells up to the grid's edges, so that a read one
+        // cell off (or one swapped) changes a sum.
+        let mut state = 99u64;
+        let mut next = move |n: u64| {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 33) % n
+        };
+        let (width, height) = (40, 30);
+        let mut grid = ProbabilityGrid::new(Point2::origin(), 0.05, width, height);
+        for y in 0..height {
+            for x in 0..width {
+                let p = 0.1 + 0.8 * next(1000) as f32 / 1000.0;
+                grid.set_probability_at(&grid.limits().center_of((x, y)), p);
+            }
+        }
+        let grids = PrecomputedGrids::new(&grid, 4, 1);
+        let points: Vec<Point2<f64>> = (0..200)
+            .map(|_| {
+                grid.limits()
+                    .center_of((next(30) as i32 + 5, next(20) as i32 + 5))
+            })
+            .collect();
+        let scan = ScanCells::new(&grids, &Rigid2::identity(), &points);
+        // The scan spans the grid's middle 30 × 20 cells: these corners put
+        // it on, across and off every level's edges.
+        for depth in 0..grids.levels.len() {
+            for step in [1, 2, 4] {
+                for corner in [
+                    (-50, 3),
+                    (-12, -9),
+                    (0, 0),
+                    (3, 2),
+                    (6, -4),
+                    (9, 8),
+                    (30, 40),
+                ] {
+                    let quad = grids.score_quad(depth, &scan, corner, step);
+                    let single = [(0, 0), (0, step), (step, 0), (step, step)]
+                        .map(|(i, j)| grids.score(depth, &scan, (corner.0 + i, corner.1 + j)));
+                    assert_eq!(
+                        quad, single,
+                        "depth {depth}, step {step}, corner {corner:?}"
+                    );
+                }
+            }
         }
     }
 
