@@ -6,7 +6,7 @@ use std::collections::HashSet;
 use nalgebra::Point2;
 
 use super::{LaserScan, RangeData};
-use crate::geometry::Rigid2;
+use crate::geometry::{Rigid2, interpolate};
 
 /// Range filter parameters (Cartographer's `trajectory_builder_2d`).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -41,15 +41,38 @@ pub struct RangeFilterStats {
     pub dropped: usize,
 }
 
-/// Turns a scan into range data in the tracking frame.
+/// How the tracking frame moves during a sweep, for de-skewing: `motion`
+/// in `seconds`, at constant velocity (the motion model's prediction from
+/// the last matched pose).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SweepMotion {
+    /// The motion, in the frame at its start.
+    pub motion: Rigid2,
+    /// The time it takes, seconds (> 0).
+    pub seconds: f64,
+}
+
+impl SweepMotion {
+    /// The frame `dt` seconds after the stamp, in the frame at the stamp.
+    fn after(&self, dt: f64) -> Rigid2 {
+        interpolate(&Rigid2::identity(), &self.motion, dt / self.seconds)
+    }
+}
+
+/// Turns a scan into range data in the tracking frame at the scan's stamp.
 ///
 /// `sensor_to_tracking` places the sensor (laser → base). Readings at or
-/// beyond the scan's own `range_max`, and +∞, are no-returns.
+/// beyond the scan's own `range_max`, and +∞, are no-returns. With a
+/// `sweep` and a scan that times its beams (`time_increment` > 0, beam
+/// `i` taken `i · time_increment` after the stamp, as ROS has it), each
+/// beam is placed where the frame was when it was taken (de-skewing).
 pub fn range_filter(
     scan: &LaserScan,
     sensor_to_tracking: &Rigid2,
     config: &RangeFilterConfig,
+    sweep: Option<&SweepMotion>,
 ) -> (RangeData, RangeFilterStats) {
+    let sweep = sweep.filter(|_| scan.time_increment > 0.0);
     let mut data = RangeData {
         origin: sensor_to_tracking * Point2::origin(),
         ..Default::default()
@@ -64,16 +87,17 @@ pub fn range_filter(
         let r = f64::from(r);
         let angle = f64::from(scan.angle_min) + i as f64 * f64::from(scan.angle_increment);
         let (s, c) = angle.sin_cos();
+        let place = sweep.map_or(*sensor_to_tracking, |m| {
+            m.after(i as f64 * f64::from(scan.time_increment)) * sensor_to_tracking
+        });
         if r.is_nan() || r < config.min_range.max(0.0) || r < f64::from(scan.range_min) {
             stats.dropped += 1;
         } else if r >= no_return_at || r > config.max_range {
             let l = config.missing_data_ray_length;
-            data.misses
-                .push(sensor_to_tracking * Point2::new(c * l, s * l));
+            data.misses.push(place * Point2::new(c * l, s * l));
             stats.misses += 1;
         } else {
-            data.returns
-                .push(sensor_to_tracking * Point2::new(c * r, s * r));
+            data.returns.push(place * Point2::new(c * r, s * r));
             stats.returns += 1;
         }
     }
@@ -204,12 +228,72 @@ mod tests {
             ranges: vec![1.0, f32::NAN, 20.0, f32::INFINITY, 35.0, -1.0],
             ..Default::default()
         };
-        let (d, s) = range_filter(&scan, &rigid(0.5, 0.0, 0.0), &RangeFilterConfig::default());
+        let (d, s) = range_filter(
+            &scan,
+            &rigid(0.5, 0.0, 0.0),
+            &RangeFilterConfig::default(),
+            None,
+        );
         assert_eq!((s.returns, s.misses, s.dropped), (1, 3, 2));
         assert!((d.returns[0] - Point2::new(1.5, 0.0)).norm() < 1e-9);
         assert!((d.origin - Point2::new(0.5, 0.0)).norm() < 1e-12);
         // The 20 m reading at 180° is a no-return: a 5 m free ray.
         assert!((d.misses[0] - Point2::new(-4.5, 0.0)).norm() < 1e-6);
+    }
+
+    /// Distance from `o` along the unit `d` to the walls of the square
+    /// room |x|, |y| ≤ 5 m, from inside.
+    fn to_room_wall(o: Point2<f64>, d: nalgebra::Vector2<f64>) -> f64 {
+        let along = |o: f64, d: f64| {
+            if d.abs() < 1e-12 {
+                f64::INFINITY
+            } else {
+                (5.0f64.copysign(d) - o) / d
+            }
+        };
+        along(o.x, d.x).min(along(o.y, d.y))
+    }
+
+    #[test]
+    fn deskewing_puts_the_beams_of_a_turning_sweep_back_on_the_walls() {
+        // A sweep of 681 beams over 0.1 s (a Hokuyo's) while the robot
+        // turns at 2 rad/s and drives at 1 m/s; the laser sits 0.3 m ahead.
+        let sweep = SweepMotion {
+            motion: rigid(0.1, 0.0, 0.2),
+            seconds: 0.1,
+        };
+        let laser = rigid(0.3, 0.0, 0.0);
+        let n = 681;
+        let scan = LaserScan {
+            angle_min: -2.0,
+            angle_increment: 4.0 / (n - 1) as f32,
+            time_increment: 0.1 / n as f32,
+            range_max: 30.0,
+            ranges: (0..n)
+                .map(|i| {
+                    let beam = f64::from(-2.0 + i as f32 * (4.0 / (n - 1) as f32));
+                    let at = sweep.after(i as f64 * f64::from(0.1 / n as f32)) * laser;
+                    let d = at.rotation * nalgebra::Vector2::new(beam.cos(), beam.sin());
+                    to_room_wall(at * Point2::origin(), d) as f32
+                })
+                .collect(),
+            ..Default::default()
+        };
+        let config = RangeFilterConfig::default();
+        let off_wall = |p: &Point2<f64>| (5.0 - p.x.abs()).abs().min((5.0 - p.y.abs()).abs());
+        let worst = |d: &RangeData| d.returns.iter().map(off_wall).fold(0.0, f64::max);
+        let (deskewed, _) = range_filter(&scan, &laser, &config, Some(&sweep));
+        let (raw, _) = range_filter(&scan, &laser, &config, None);
+        assert_eq!(deskewed.returns.len(), n);
+        // f32 ranges of up to 7 m: a few micrometres.
+        assert!(worst(&deskewed) < 1e-5, "{}", worst(&deskewed));
+        assert!(worst(&raw) > 0.1, "{}", worst(&raw));
+        // A scan that does not time its beams is left as it is.
+        let untimed = LaserScan {
+            time_increment: 0.0,
+            ..scan
+        };
+        assert_eq!(range_filter(&untimed, &laser, &config, Some(&sweep)).0, raw);
     }
 
     #[test]

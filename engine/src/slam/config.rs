@@ -108,6 +108,10 @@ pub struct LocalSlamConfig {
     /// as they are. Each run estimates the lag
     /// ([`crate::slam::latency`], `scan_latency` in a run's summary).
     pub scan_latency_s: f64,
+    /// De-skew scans that time their beams (ROS `time_increment`): each
+    /// beam is placed where the motion model's velocity puts the robot
+    /// when it was taken. CARMEN logs do not time beams.
+    pub deskew: bool,
     /// Which point filter feeds the matcher; unset, the mode's.
     pub point_filter: Option<PointFilterKind>,
     /// The adaptive voxel filter for matching.
@@ -132,6 +136,7 @@ impl Default for LocalSlamConfig {
             range_filter: RangeFilterConfig::default(),
             voxel_filter_size: 0.025,
             scan_latency_s: 0.0,
+            deskew: true,
             point_filter: None,
             adaptive_voxel_filter: AdaptiveVoxelConfig::default(),
             weighted_voxel_filter: WeightedVoxelConfig::default(),

@@ -17,7 +17,7 @@ use crate::geometry::{Rigid2, normalize_angle};
 use crate::grid::submaps::{ActiveSubmaps, Submap};
 use crate::matching::weighted_voxel::{WeightSummary, weighted_voxel_filter};
 use crate::matching::{correlative, least_squares};
-use crate::sensor::filters::{adaptive_voxel_filter, range_filter, voxel_filter};
+use crate::sensor::filters::{SweepMotion, adaptive_voxel_filter, range_filter, voxel_filter};
 use crate::sensor::{LaserScan, Odometry, Pose2, RangeData};
 
 /// A scan that became a node.
@@ -118,7 +118,14 @@ pub struct LocalSlam {
     /// UKF's `odometry_between` is its fused motion, which follows the
     /// matched poses).
     odometry: OdometryBuffer,
+    /// The last scan's time and matched pose, for the velocity that
+    /// de-skews the next.
+    last_match: Option<(i64, Rigid2)>,
 }
+
+/// The longest gap between scans over which the predicted motion still
+/// serves as the velocity for de-skewing, ns.
+const MAX_SWEEP_GAP_NS: i64 = 1_000_000_000;
 
 /// Raw odometry kept for the latency estimate, ns: its scan pairs look up
 /// to 1.4 s back.
@@ -141,6 +148,7 @@ impl LocalSlam {
             point_filter,
             latency: ScanLatencyEstimator::default(),
             odometry: OdometryBuffer::default(),
+            last_match: None,
         }
     }
 
@@ -184,7 +192,7 @@ impl LocalSlam {
         scan: &LaserScan,
         sensor_to_tracking: &Rigid2,
     ) -> Result<ScanResult, Skipped> {
-        let (data, _stats) = range_filter(scan, sensor_to_tracking, &self.cfg.range_filter);
+        let (data, _stats) = range_filter(scan, sensor_to_tracking, &self.cfg.range_filter, None);
         if data.returns.is_empty() {
             return Err(Skipped::NoReturns);
         }
@@ -199,6 +207,22 @@ impl LocalSlam {
             .flatten();
         let at_stamp = self.motion.predict(time_ns);
         let prediction = since_taken.map_or(at_stamp, |d| at_stamp * d.inverse());
+        let taken_ns = time_ns - latency_ns;
+        let sweep = self
+            .last_match
+            .filter(|&(t, _)| {
+                self.cfg.deskew
+                    && scan.time_increment > 0.0
+                    && (1..=MAX_SWEEP_GAP_NS).contains(&(taken_ns - t))
+            })
+            .map(|(t, last)| SweepMotion {
+                motion: last.inverse() * prediction,
+                seconds: (taken_ns - t) as f64 * 1e-9,
+            });
+        let data = match sweep {
+            Some(m) => range_filter(scan, sensor_to_tracking, &self.cfg.range_filter, Some(&m)).0,
+            None => data,
+        };
         let returns = voxel_filter(&data.returns, self.cfg.voxel_filter_size);
         let misses = voxel_filter(&data.misses, self.cfg.voxel_filter_size);
         let mut points = PointCounts {
@@ -251,6 +275,7 @@ impl LocalSlam {
                 (r.pose, r.mean_probability)
             }
         };
+        self.last_match = Some((taken_ns, local_pose));
         let odometry = &self.odometry;
         self.latency
             .add(time_ns, local_pose.rotation.angle(), |from, to| {
@@ -314,13 +339,8 @@ mod tests {
     use crate::geometry::{rigid, xyt};
     use crate::sensor::Pose2;
 
-    /// A robot driving along x at 1 m/s, odometry every 10 ms, a scan
-    /// stamped at 1 s.
-    fn driving(latency_s: f64) -> (LocalSlam, ScanResult) {
-        let cfg = LocalSlamConfig {
-            scan_latency_s: latency_s,
-            ..Default::default()
-        };
+    /// A robot driving along x at 1 m/s, odometry every 10 ms for 1 s.
+    fn driving_robot(cfg: LocalSlamConfig) -> LocalSlam {
         let mut local = LocalSlam::new(
             cfg,
             PointFilterKind::AdaptiveVoxel,
@@ -339,19 +359,64 @@ mod tests {
                 },
             );
         }
-        let scan = LaserScan {
+        local
+    }
+
+    /// 21 beams at 2 m over ±1 rad, `time_increment` apart.
+    fn arc_scan(time_increment: f32) -> LaserScan {
+        LaserScan {
             angle_min: -1.0,
             angle_max: 1.0,
             angle_increment: 0.1,
+            time_increment,
             range_min: 0.1,
             range_max: 30.0,
             ranges: vec![2.0; 21],
             ..Default::default()
-        };
+        }
+    }
+
+    /// [`driving_robot`] and its scan stamped at 1 s.
+    fn driving(latency_s: f64) -> (LocalSlam, ScanResult) {
+        let mut local = driving_robot(LocalSlamConfig {
+            scan_latency_s: latency_s,
+            ..Default::default()
+        });
         let result = local
-            .add_scan(1_000_000_000, &scan, &Rigid2::identity())
+            .add_scan(1_000_000_000, &arc_scan(0.0), &Rigid2::identity())
             .expect("the scan has returns");
         (local, result)
+    }
+
+    #[test]
+    fn a_sweep_is_deskewed_with_the_predicted_velocity() {
+        // Two scans 0.1 s apart; the second's beams 5 ms apart, so its last
+        // is taken 0.1 s, 10 cm of driving, after its stamp.
+        let matched = |deskew: bool| {
+            let mut local = driving_robot(LocalSlamConfig {
+                deskew,
+                ..Default::default()
+            });
+            let scan = arc_scan(0.005);
+            let identity = Rigid2::identity();
+            local
+                .add_scan(900_000_000, &scan, &identity)
+                .expect("returns");
+            let second = local
+                .add_scan(1_000_000_000, &scan, &identity)
+                .expect("returns");
+            second.matched.to_vec()
+        };
+        let (deskewed, raw) = (matched(true), matched(false));
+        assert_eq!((deskewed.len(), raw.len()), (21, 21));
+        for (i, (d, r)) in deskewed.iter().zip(&raw).enumerate() {
+            // The prediction moved 0.1 m in 0.1 s: 1 m/s along x.
+            let ahead = 0.005 * i as f64;
+            assert!(
+                (d - r - nalgebra::Vector2::new(ahead, 0.0)).norm() < 1e-6,
+                "beam {i}: {d} vs {r}"
+            );
+        }
     }
 
     #[test]
