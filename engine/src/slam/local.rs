@@ -127,6 +127,10 @@ pub struct LocalSlam {
 /// serves as the velocity for de-skewing, ns.
 const MAX_SWEEP_GAP_NS: i64 = 1_000_000_000;
 
+/// The longest sweep that is de-skewed, s: real 2D lasers sweep in well
+/// under that, and an absurd `time_increment` must not fling beams far.
+const MAX_SWEEP_S: f64 = 1.0;
+
 /// Raw odometry kept for the latency estimate, ns: its scan pairs look up
 /// to 1.4 s back.
 const ODOMETRY_HISTORY_NS: i64 = 2_000_000_000;
@@ -211,8 +215,10 @@ impl LocalSlam {
         let sweep = self
             .last_match
             .filter(|&(t, _)| {
+                let sweep_s = f64::from(scan.time_increment) * scan.ranges.len() as f64;
                 self.cfg.deskew
-                    && scan.time_increment > 0.0
+                    && sweep_s > 0.0
+                    && sweep_s <= MAX_SWEEP_S
                     && (1..=MAX_SWEEP_GAP_NS).contains(&(taken_ns - t))
             })
             .map(|(t, last)| SweepMotion {
@@ -392,12 +398,12 @@ mod tests {
     fn a_sweep_is_deskewed_with_the_predicted_velocity() {
         // Two scans 0.1 s apart; the second's beams 5 ms apart, so its last
         // is taken 0.1 s, 10 cm of driving, after its stamp.
-        let matched = |deskew: bool| {
+        let matched = |deskew: bool, time_increment: f32| {
             let mut local = driving_robot(LocalSlamConfig {
                 deskew,
                 ..Default::default()
             });
-            let scan = arc_scan(0.005);
+            let scan = arc_scan(time_increment);
             let identity = Rigid2::identity();
             local
                 .add_scan(900_000_000, &scan, &identity)
@@ -407,7 +413,7 @@ mod tests {
                 .expect("returns");
             second.matched.to_vec()
         };
-        let (deskewed, raw) = (matched(true), matched(false));
+        let (deskewed, raw) = (matched(true, 0.005), matched(false, 0.005));
         assert_eq!((deskewed.len(), raw.len()), (21, 21));
         for (i, (d, r)) in deskewed.iter().zip(&raw).enumerate() {
             // The prediction moved 0.1 m in 0.1 s: 1 m/s along x.
@@ -417,6 +423,8 @@ mod tests {
                 "beam {i}: {d} vs {r}"
             );
         }
+        // An absurd beam time (a 21 000 s sweep) is not taken at its word.
+        assert_eq!(matched(true, 1000.0), raw);
     }
 
     #[test]
