@@ -53,7 +53,9 @@ pub struct SweepMotion {
 }
 
 impl SweepMotion {
-    /// The frame `dt` seconds after the stamp, in the frame at the stamp.
+    /// The frame `dt` seconds after the stamp, in the frame at the stamp
+    /// (extrapolated past `seconds` when the sweep outlasts the motion's
+    /// interval: `interpolate` is linear beyond [0, 1] too).
     fn after(&self, dt: f64) -> Rigid2 {
         interpolate(&Rigid2::identity(), &self.motion, dt / self.seconds)
     }
