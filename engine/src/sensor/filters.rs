@@ -61,20 +61,26 @@ impl SweepMotion {
     }
 }
 
+/// The longest sweep that is de-skewed, s: real 2D lasers sweep in well
+/// under that, and an absurd `time_increment` must not fling beams far.
+const MAX_SWEEP_S: f64 = 1.0;
+
 /// Turns a scan into range data in the tracking frame at the scan's stamp.
 ///
 /// `sensor_to_tracking` places the sensor (laser → base). Readings at or
 /// beyond the scan's own `range_max`, and +∞, are no-returns. With a
 /// `sweep` and a scan that times its beams (`time_increment` > 0, beam
 /// `i` taken `i · time_increment` after the stamp, as ROS has it), each
-/// beam is placed where the frame was when it was taken (de-skewing).
+/// beam is placed where the frame was when it was taken (de-skewing);
+/// a sweep said to last over 1 s is taken as it is.
 pub fn range_filter(
     scan: &LaserScan,
     sensor_to_tracking: &Rigid2,
     config: &RangeFilterConfig,
     sweep: Option<&SweepMotion>,
 ) -> (RangeData, RangeFilterStats) {
-    let sweep = sweep.filter(|_| scan.time_increment > 0.0);
+    let sweep_s = f64::from(scan.time_increment) * scan.ranges.len() as f64;
+    let sweep = sweep.filter(|_| sweep_s > 0.0 && sweep_s <= MAX_SWEEP_S);
     let mut data = RangeData {
         origin: sensor_to_tracking * Point2::origin(),
         ..Default::default()

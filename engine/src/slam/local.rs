@@ -127,10 +127,6 @@ pub struct LocalSlam {
 /// serves as the velocity for de-skewing, ns.
 const MAX_SWEEP_GAP_NS: i64 = 1_000_000_000;
 
-/// The longest sweep that is de-skewed, s: real 2D lasers sweep in well
-/// under that, and an absurd `time_increment` must not fling beams far.
-const MAX_SWEEP_S: f64 = 1.0;
-
 /// Raw odometry kept for the latency estimate, ns: its scan pairs look up
 /// to 1.4 s back.
 const ODOMETRY_HISTORY_NS: i64 = 2_000_000_000;
@@ -196,10 +192,6 @@ impl LocalSlam {
         scan: &LaserScan,
         sensor_to_tracking: &Rigid2,
     ) -> Result<ScanResult, Skipped> {
-        let (data, _stats) = range_filter(scan, sensor_to_tracking, &self.cfg.range_filter, None);
-        if data.returns.is_empty() {
-            return Err(Skipped::NoReturns);
-        }
         // A scan stamped late was taken where the odometry puts the robot
         // that much earlier: match it there, and hand the motion model the
         // pose at the stamp, carried forward by the odometry (the usual
@@ -212,23 +204,23 @@ impl LocalSlam {
         let at_stamp = self.motion.predict(time_ns);
         let prediction = since_taken.map_or(at_stamp, |d| at_stamp * d.inverse());
         let taken_ns = time_ns - latency_ns;
+        // The velocity for de-skewing: the prediction since the last match.
         let sweep = self
             .last_match
-            .filter(|&(t, _)| {
-                let sweep_s = f64::from(scan.time_increment) * scan.ranges.len() as f64;
-                self.cfg.deskew
-                    && sweep_s > 0.0
-                    && sweep_s <= MAX_SWEEP_S
-                    && (1..=MAX_SWEEP_GAP_NS).contains(&(taken_ns - t))
-            })
+            .filter(|&(t, _)| self.cfg.deskew && (1..=MAX_SWEEP_GAP_NS).contains(&(taken_ns - t)))
             .map(|(t, last)| SweepMotion {
                 motion: last.inverse() * prediction,
                 seconds: (taken_ns - t) as f64 * 1e-9,
             });
-        let data = match sweep {
-            Some(m) => range_filter(scan, sensor_to_tracking, &self.cfg.range_filter, Some(&m)).0,
-            None => data,
-        };
+        let (data, _stats) = range_filter(
+            scan,
+            sensor_to_tracking,
+            &self.cfg.range_filter,
+            sweep.as_ref(),
+        );
+        if data.returns.is_empty() {
+            return Err(Skipped::NoReturns);
+        }
         let returns = voxel_filter(&data.returns, self.cfg.voxel_filter_size);
         let misses = voxel_filter(&data.misses, self.cfg.voxel_filter_size);
         let mut points = PointCounts {
