@@ -124,13 +124,9 @@ fn aukf_with_its_adaptive_terms_off_is_the_ukf_bit_for_bit() {
 
 #[test]
 fn covariance_stays_symmetric_positive_definite_for_an_hour() {
-    let config = UkfConfig {
-        adaptive: AdaptiveConfig {
-            process_forgetting: 0.01,
-            ..AdaptiveConfig::default()
-        },
-        ..UkfConfig::default()
-    };
+    // The defaults adapt both the measurement and the process noise.
+    let config = UkfConfig::default();
+    assert!(config.adaptive.forgetting > 0.0 && config.adaptive.process_forgetting > 0.0);
     let (states, f) = drive(config, true, 3600);
     assert_eq!(states.len(), 360_000);
     assert!(states.iter().flatten().all(|v| v.is_finite()));
@@ -153,6 +149,22 @@ fn the_adaptive_filter_beats_the_plain_one_under_wheel_slip() {
         aukf += e[i(FilterKind::Aukf)].pos_rmse_m;
     }
     assert!(aukf < 0.8 * ukf, "aukf {aukf:.2} m vs ukf {ukf:.2} m");
+}
+
+#[test]
+fn the_adaptive_filter_learns_a_drifting_gyro_bias() {
+    // The plain filter's gyro-bias drift density is the configured one, a
+    // tenth of the `bias` scenario's; the AUKF's process-noise estimate
+    // must find the difference (with it off the two are within 1 %).
+    let config = UkfConfig::default();
+    let (mut ukf, mut aukf) = (0.0, 0.0);
+    for seed in 0..4 {
+        let e = sim::run(Scenario::Bias, seed, &config);
+        let i = |k| FilterKind::ALL.iter().position(|&x| x == k).unwrap();
+        ukf += e[i(FilterKind::Ukf)].pos_rmse_m;
+        aukf += e[i(FilterKind::Aukf)].pos_rmse_m;
+    }
+    assert!(aukf < 0.7 * ukf, "aukf {aukf:.2} m vs ukf {ukf:.2} m");
 }
 
 /// The Husky bag: IMU + skid-steer wheel odometry against its GPS track.

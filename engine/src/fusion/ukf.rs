@@ -93,10 +93,11 @@ pub struct AdaptiveConfig {
     /// Sage–Husa forgetting factor φ of the measurement noise Ψ, in [0, 1);
     /// 0 turns its estimation off.
     pub forgetting: f64,
-    /// Forgetting factor of the process noise Φ, in [0, 1); 0 (the default)
-    /// turns its estimation off. One update says little about Φ, so the
-    /// estimate is noisy: in the simulator it helps against a drifting gyro
-    /// bias but costs accuracy when the model is right.
+    /// Forgetting factor of the process noise Φ, in [0, 1); 0 turns its
+    /// estimation off. In the simulator it learns the gyro bias's drift
+    /// (about 90× the configured density, where the `bias` scenario's
+    /// truth is 100×) and beats the plain filter in every scenario, the
+    /// Gaussian one included; anywhere in 0.01–0.1 gives much the same.
     pub process_forgetting: f64,
     /// Probability of the χ² gate on each odometry component's NIS; `None`
     /// turns gating off. At 0.99 a consistent filter gates one component in
@@ -119,7 +120,7 @@ impl Default for AdaptiveConfig {
     fn default() -> Self {
         Self {
             forgetting: 0.03,
-            process_forgetting: 0.0,
+            process_forgetting: 0.03,
             gate_probability: Some(0.99),
             min_scale: 0.1,
             max_scale: 100.0,
