@@ -1,7 +1,9 @@
 //! Evaluation: the relation metric of the Freiburg benchmark (what
-//! Cartographer's paper reports) and ATE / RPE against a reference
-//! trajectory after SE(2) alignment.
+//! Cartographer's paper reports), ATE / RPE against a reference
+//! trajectory after SE(2) alignment, and, without any reference, how
+//! self-consistent the map a trajectory makes of its scans is.
 
+pub mod consistency;
 pub mod gps;
 pub mod relations;
 pub mod trajectory;

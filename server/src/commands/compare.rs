@@ -1,10 +1,13 @@
 //! `mapwright compare LOG`: the paper's Table III/IV — baseline, improved
 //! and the two single-improvement ablations on one log, in one process,
-//! scored against relations or a reference trajectory.
+//! scored against relations or a reference trajectory, and, with no
+//! reference needed, by how crisp each map is (mean map entropy).
 
 use std::path::{Path, PathBuf};
 
+use mapwright_engine::eval::consistency::{self, EntropyConfig, MapEntropy};
 use mapwright_engine::eval::{self, RelationErrors, relations::Relation, trajectory};
+use mapwright_engine::sensor::filters::RangeFilterConfig;
 use mapwright_engine::slam::{Mode, MotionModelKind, PointFilterKind, SlamConfig};
 
 use super::run::{Summary, run_to_dir};
@@ -107,6 +110,9 @@ pub struct Row {
     pub relations: Option<RelationErrors>,
     /// ATE / RPE, if a reference was given.
     pub reference: Option<trajectory::AteRpe>,
+    /// The mean map entropy of the log's scans at the run's poses
+    /// ([`EntropyConfig::default`]); lower is crisper.
+    pub map_entropy: Option<MapEntropy>,
     /// The run's summary.
     pub run: Summary,
 }
@@ -129,6 +135,7 @@ pub fn run_variants(
     out: &Path,
 ) -> anyhow::Result<Vec<Row>> {
     let mut rows = Vec::new();
+    let mut trajectories = Vec::new();
     for v in variants {
         eprintln!("{}: mapping {} …", v.name, log.display());
         let (result, run) = run_to_dir(log, &v.config(base), &out.join(v.name), true)?;
@@ -143,8 +150,17 @@ pub fn run_variants(
                 .reference
                 .as_ref()
                 .and_then(|r| eval::ate_rpe(&scored, r)),
+            map_entropy: None,
             run,
         });
+        trajectories.push(scored);
+    }
+    // After the runs, so that the scans held here count in no run's peak RSS.
+    let mut reader = super::open_log(log)?;
+    let scans = consistency::read_scans(reader.as_mut(), &RangeFilterConfig::default())?;
+    for (row, scored) in rows.iter_mut().zip(&trajectories) {
+        let placed = consistency::place(&scans, |t| trajectory::pose_at(scored, t));
+        row.map_entropy = consistency::mean_map_entropy(&placed, &EntropyConfig::default());
     }
     Ok(rows)
 }
@@ -214,7 +230,7 @@ pub fn table(rows: &[Row]) -> String {
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "{:<15} {:>9} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>7} {:>8}",
+        "{:<15} {:>9} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>7} {:>8}",
         "variant",
         "trans (m)",
         "Δ",
@@ -225,6 +241,7 @@ pub fn table(rows: &[Row]) -> String {
         "ATE (m)",
         "Δ",
         "step (m)",
+        "MME",
         "points",
         "Δ",
         "wall s",
@@ -240,7 +257,7 @@ pub fn table(rows: &[Row]) -> String {
         let base = |f: &dyn Fn(&Row) -> Option<f64>| first.and_then(f);
         let _ = writeln!(
             out,
-            "{:<15} {:>9} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8.1} {:>8} {:>7.1} {:>6.1}× {:>8.0}",
+            "{:<15} {:>9} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8.1} {:>8} {:>7.1} {:>6.1}× {:>8.0}",
             r.variant,
             fmt(trans(r), 4),
             change(trans(r), base(&trans)),
@@ -251,6 +268,7 @@ pub fn table(rows: &[Row]) -> String {
             fmt(ate(r), 4),
             change(ate(r), base(&ate)),
             fmt(r.reference.map(|a| a.max_step_error_m), 3),
+            fmt(r.map_entropy.map(|e| e.mean_entropy), 3),
             r.run.points.matched,
             change(points(r), base(&points)),
             r.run.wall_s,
@@ -260,7 +278,7 @@ pub fn table(rows: &[Row]) -> String {
     }
     let _ = writeln!(
         out,
-        "Scored on every scan's pose (scans.tum), not only the graph's nodes. trans / rot: mean absolute relation error; RMS: root mean square; Δ: change from the first row; step: the worst step between consecutive poses, off the reference's; points: matched per scan; peak MiB: the process's peak RSS during that run (the variants run in one process; memory its allocator kept from earlier runs counts too)."
+        "Scored on every scan's pose (scans.tum), not only the graph's nodes. trans / rot: mean absolute relation error; RMS: root mean square; Δ: change from the first row; step: the worst step between consecutive poses, off the reference's; MME: mean map entropy of the log's scans at the run's poses, nats within 0.3 m, lower is crisper (no reference needed); points: matched per scan; peak MiB: the process's peak RSS during that run (the variants run in one process; memory its allocator kept from earlier runs counts too)."
     );
     out
 }

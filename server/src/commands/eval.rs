@@ -1,10 +1,14 @@
-//! `mapwright eval TRAJ`: relation errors against ground-truth relations, or
-//! ATE / RPE against a reference trajectory.
+//! `mapwright eval TRAJ`: relation errors against ground-truth relations,
+//! ATE / RPE against a reference trajectory, and (`--log`) the map's
+//! consistency, which needs no reference.
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 use mapwright_engine::eval;
+use mapwright_engine::eval::consistency::{self, EntropyConfig, MapEntropy};
+use mapwright_engine::geometry::Rigid2;
+use mapwright_engine::sensor::filters::RangeFilterConfig;
 
 /// Arguments of `eval`.
 #[derive(Debug, clap::Args)]
@@ -26,9 +30,104 @@ pub struct Args {
     /// a run leaves the reference.
     #[arg(long, requires = "reference")]
     pub errors: Option<PathBuf>,
+    /// The log the trajectory was computed from: also score how crisp the
+    /// map its scans make at the trajectory's poses is (mean map entropy,
+    /// lower is crisper); with --reference, at the reference's poses too,
+    /// on the same scans.
+    #[arg(long)]
+    pub log: Option<PathBuf>,
+    /// With --log: the neighbourhood radius of the map entropy, m. It sets
+    /// the scale judged: misplaced scans farther apart than this look like
+    /// two crisp walls.
+    #[arg(long, default_value_t = EntropyConfig::default().radius, requires = "log")]
+    pub entropy_radius: f64,
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
+}
+
+/// The mean map entropy of the estimate's map and, given a reference, of the
+/// reference's, over the scans both place.
+#[derive(Debug, serde::Serialize)]
+struct Consistency {
+    scans: usize,
+    estimate: Option<MapEntropy>,
+    reference: Option<MapEntropy>,
+}
+
+/// A reference scan must be stamped this close to a reference pose (a sparse
+/// reference is not interpolated).
+const REFERENCE_STAMP_TOLERANCE_NS: i64 = 1_000_000;
+
+fn consistency(
+    log: &std::path::Path,
+    cfg: &EntropyConfig,
+    estimate: &eval::Trajectory,
+    reference: Option<&eval::Trajectory>,
+) -> anyhow::Result<Consistency> {
+    let mut reader = super::open_log(log)?;
+    let scans = consistency::read_scans(reader.as_mut(), &RangeFilterConfig::default())
+        .with_context(|| format!("cannot read {}", log.display()))?;
+    let at_reference = |t: i64| -> Option<Rigid2> {
+        let r = reference?;
+        let i = r.partition_point(|p| p.0 < t);
+        [i.checked_sub(1), Some(i)]
+            .into_iter()
+            .flatten()
+            .filter_map(|k| r.get(k))
+            .filter(|p| (p.0 - t).abs() <= REFERENCE_STAMP_TOLERANCE_NS)
+            .min_by_key(|p| (p.0 - t).abs())
+            .map(|p| p.1)
+    };
+    let at_estimate = |t: i64| eval::trajectory::pose_at(estimate, t);
+    // With a reference, the scans both trajectories place.
+    let scans: Vec<_> = scans
+        .into_iter()
+        .filter(|(t, _)| {
+            at_estimate(*t).is_some() && (reference.is_none() || at_reference(*t).is_some())
+        })
+        .collect();
+    Ok(Consistency {
+        scans: scans.len(),
+        estimate: consistency::mean_map_entropy(&consistency::place(&scans, at_estimate), cfg),
+        reference: reference.and_then(|_| {
+            consistency::mean_map_entropy(&consistency::place(&scans, at_reference), cfg)
+        }),
+    })
+}
+
+fn print_consistency(c: &Consistency) {
+    let show = |e: &Option<MapEntropy>| {
+        e.map_or("– (nothing to score)".to_string(), |e| {
+            format!(
+                "{:.4} nats ({} of {} points scored)",
+                e.mean_entropy, e.scored, e.points
+            )
+        })
+    };
+    println!(
+        "map entropy over {} scans (lower is crisper): estimate {}",
+        c.scans,
+        show(&c.estimate)
+    );
+    if c.reference.is_some() {
+        println!(
+            "  the reference's poses, same scans: {}",
+            show(&c.reference)
+        );
+    }
+}
+
+/// `value` with the consistency figures added as `map_entropy`, for JSON.
+fn with_consistency(
+    value: impl serde::Serialize,
+    c: Option<&Consistency>,
+) -> anyhow::Result<serde_json::Value> {
+    let mut v = serde_json::to_value(value)?;
+    if let (Some(c), Some(map)) = (c, v.as_object_mut()) {
+        map.insert("map_entropy".into(), serde_json::to_value(c)?);
+    }
+    Ok(v)
 }
 
 /// Runs `eval`.
@@ -37,10 +136,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .with_context(|| format!("cannot read {}", args.trajectory.display()))?;
     let traj =
         eval::read_tum(&text).map_err(|e| anyhow::anyhow!("{}: {e}", args.trajectory.display()))?;
+    anyhow::ensure!(
+        args.entropy_radius.is_finite() && (0.01..=5.0).contains(&args.entropy_radius),
+        "--entropy-radius must be in 0.01..=5 m, got {}",
+        args.entropy_radius
+    );
+    let cfg = EntropyConfig {
+        radius: args.entropy_radius,
+        ..EntropyConfig::default()
+    };
     if let Some(path) = &args.relations {
         let e = eval::relation_errors(&traj, &super::load_relations(path)?);
+        let c = args
+            .log
+            .as_deref()
+            .map(|l| consistency(l, &cfg, &traj, None))
+            .transpose()?;
         if args.json {
-            println!("{}", serde_json::to_string_pretty(&e)?);
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&with_consistency(e, c.as_ref())?)?
+            );
         } else {
             println!(
                 "relations: {} ({} outside the trajectory)",
@@ -62,11 +178,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 "sq. rotational error:     {:.3} ± {:.3} °²",
                 e.rot_sq_mean_deg2, e.rot_sq_std_deg2
             );
+            if let Some(c) = &c {
+                print_consistency(c);
+            }
         }
         return Ok(());
     }
     let Some(path) = &args.reference else {
-        anyhow::bail!("give --relations FILE or --reference FILE");
+        let Some(log) = &args.log else {
+            anyhow::bail!("give --relations FILE, --reference FILE or --log LOG");
+        };
+        let c = consistency(log, &cfg, &traj, None)?;
+        if args.json {
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&with_consistency(serde_json::json!({}), Some(&c))?)?
+            );
+        } else {
+            print_consistency(&c);
+        }
+        return Ok(());
     };
     let reference = super::load_reference(path, args.original.as_deref())?;
     let r = eval::ate_rpe(&traj, &reference)
@@ -74,8 +205,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(out) = &args.errors {
         write_errors(out, &traj, &reference)?;
     }
+    let c = args
+        .log
+        .as_deref()
+        .map(|l| consistency(l, &cfg, &traj, Some(&reference)))
+        .transpose()?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&r)?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&with_consistency(r, c.as_ref())?)?
+        );
     } else {
         println!("reference poses matched: {}", r.matched);
         println!(
@@ -90,6 +229,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "worst step between consecutive poses: {:.4} m off the reference's",
             r.max_step_error_m
         );
+        if let Some(c) = &c {
+            print_consistency(c);
+        }
     }
     Ok(())
 }

@@ -1,0 +1,104 @@
+"""`mapwright eval --log`: the mean map entropy (Razlaws et al. 2016) of a
+log's scans at a trajectory's poses, against a brute-force implementation
+written here from the definition."""
+
+import json
+import math
+
+
+def room_ranges(x, y, th, w=6.0, h=4.0, n=180):
+    """Ranges of n beams over 180° (CARMEN's FLASER layout) from (x, y, th) in a w × h room."""
+    out = []
+    for i in range(n):
+        a = th - math.pi / 2 + i * math.pi / n
+        c, s = math.cos(a), math.sin(a)
+        hits = []
+        if c > 1e-9:
+            hits.append((w - x) / c)
+        if c < -1e-9:
+            hits.append(-x / c)
+        if s > 1e-9:
+            hits.append((h - y) / s)
+        if s < -1e-9:
+            hits.append(-y / s)
+        # A few millimetres of range noise, deterministic.
+        out.append(min(hits) + 0.004 * math.sin(7.3 * i + 3.1 * x))
+    return out
+
+
+def mean_map_entropy(points, radius):
+    """Brute force: every point, its neighbours within radius, their covariance."""
+    total, scored = 0.0, 0
+    for px, py in points:
+        nb = [(qx - px, qy - py) for qx, qy in points if (qx - px) ** 2 + (qy - py) ** 2 <= radius * radius]
+        if len(nb) < 5:
+            continue
+        k = len(nb)
+        mx = sum(d[0] for d in nb) / k
+        my = sum(d[1] for d in nb) / k
+        sxx = sum(d[0] * d[0] for d in nb) / k - mx * mx
+        syy = sum(d[1] * d[1] for d in nb) / k - my * my
+        sxy = sum(d[0] * d[1] for d in nb) / k - mx * my
+        det = sxx * syy - sxy * sxy
+        if det > 1e-18:
+            total += math.log(2 * math.pi * math.e) + 0.5 * math.log(det)
+            scored += 1
+    return total / scored, scored
+
+
+def test_eval_scores_map_entropy_like_the_definition(mapwright, tmp_path):
+    poses = [(1.0 + 0.5 * k, 1.0 + 0.25 * k, 0.3 * k) for k in range(6)]
+    lines = []
+    for k, (x, y, th) in enumerate(poses):
+        r = room_ranges(x, y, th)
+        t = 100.0 + k
+        lines.append(
+            f"FLASER {len(r)} {' '.join(f'{v:.4f}' for v in r)} {x} {y} {th} {x} {y} {th} {t:.6f} nohost {t:.6f}"
+        )
+    log = tmp_path / "room.clf"
+    log.write_text("\n".join(lines) + "\n")
+
+    def tum(rows):
+        return "".join(
+            f"{100.0 + k:.6f} {x:.9f} {y:.9f} 0 0 0 {math.sin(a / 2):.12f} {math.cos(a / 2):.12f}\n"
+            for k, (x, y, a) in enumerate(rows)
+        )
+
+    # The true poses, and the same with every other scan 2° and 4 cm off.
+    true_traj, off_traj = tmp_path / "true.tum", tmp_path / "off.tum"
+    true_traj.write_text(tum(poses))
+    off = [(x + (0.04 if k % 2 else 0.0), y, a + (math.radians(2) if k % 2 else 0.0)) for k, (x, y, a) in enumerate(poses)]
+    off_traj.write_text(tum(off))
+
+    figures = {}
+    for name, traj, rows in (("true", true_traj, poses), ("off", off_traj, off)):
+        out = json.loads(mapwright("eval", traj, "--log", log, "--entropy-radius", "0.3", "--json").stdout)
+        mme = out["map_entropy"]
+        assert mme["scans"] == 6
+        points = []
+        for (x, y, a), (sx, sy, sth) in zip(rows, poses):
+            for i, r in enumerate(room_ranges(sx, sy, sth)):
+                b = -math.pi / 2 + i * math.pi / 180
+                lx, ly = r * math.cos(b), r * math.sin(b)
+                points.append((x + math.cos(a) * lx - math.sin(a) * ly, y + math.sin(a) * lx + math.cos(a) * ly))
+        expected, scored = mean_map_entropy(points, 0.3)
+        e = mme["estimate"]
+        assert e["points"] == len(points) == 1080
+        assert e["scored"] == scored, (e, scored)
+        # Ranges and beam angles travel as f32 inside mapwright.
+        assert abs(e["mean_entropy"] - expected) < 1e-3, (e, expected)
+        figures[name] = e["mean_entropy"]
+    assert figures["off"] > figures["true"] + 0.1, figures
+
+
+def test_eval_log_alone_and_bad_radius(mapwright, tmp_path):
+    traj = tmp_path / "t.tum"
+    traj.write_text("1.0 0 0 0 0 0 0 1\n2.0 1 0 0 0 0 0 1\n")
+    proc = mapwright("eval", traj, check=False)
+    assert proc.returncode != 0 and "--log LOG" in proc.stderr, proc.stderr
+    log = tmp_path / "empty.clf"
+    log.write_text("# no scans\n")
+    proc = mapwright("eval", traj, "--log", log)
+    assert "map entropy over 0 scans" in proc.stdout and "nothing to score" in proc.stdout, proc.stdout
+    proc = mapwright("eval", traj, "--log", log, "--entropy-radius", "nan", check=False)
+    assert proc.returncode != 0 and "--entropy-radius" in proc.stderr, proc.stderr
