@@ -137,17 +137,24 @@ fn covariance_stays_symmetric_positive_definite_for_an_hour() {
     assert!(states.iter().all(|s| s[2].abs() <= std::f64::consts::PI));
 }
 
+/// The UKF's and the AUKF's position RMSE summed over four fixed seeds of
+/// a simulator scenario (the full table is `mapwright simulate`).
+fn simulated_rmse(scenario: Scenario) -> (f64, f64) {
+    let config = UkfConfig::default();
+    let i = |k| FilterKind::ALL.iter().position(|&x| x == k).unwrap();
+    (0..4)
+        .map(|seed| sim::run(scenario, seed, &config))
+        .fold((0.0, 0.0), |(ukf, aukf), e| {
+            (
+                ukf + e[i(FilterKind::Ukf)].pos_rmse_m,
+                aukf + e[i(FilterKind::Aukf)].pos_rmse_m,
+            )
+        })
+}
+
 #[test]
 fn the_adaptive_filter_beats_the_plain_one_under_wheel_slip() {
-    // Four fixed seeds of the simulator; the full table is `mapwright simulate`.
-    let config = UkfConfig::default();
-    let (mut ukf, mut aukf) = (0.0, 0.0);
-    for seed in 0..4 {
-        let e = sim::run(Scenario::Slip, seed, &config);
-        let i = |k| FilterKind::ALL.iter().position(|&x| x == k).unwrap();
-        ukf += e[i(FilterKind::Ukf)].pos_rmse_m;
-        aukf += e[i(FilterKind::Aukf)].pos_rmse_m;
-    }
+    let (ukf, aukf) = simulated_rmse(Scenario::Slip);
     assert!(aukf < 0.8 * ukf, "aukf {aukf:.2} m vs ukf {ukf:.2} m");
 }
 
@@ -156,14 +163,7 @@ fn the_adaptive_filter_learns_a_drifting_gyro_bias() {
     // The plain filter's gyro-bias drift density is the configured one, a
     // tenth of the `bias` scenario's; the AUKF's process-noise estimate
     // must find the difference (with it off the two are within 1 %).
-    let config = UkfConfig::default();
-    let (mut ukf, mut aukf) = (0.0, 0.0);
-    for seed in 0..4 {
-        let e = sim::run(Scenario::Bias, seed, &config);
-        let i = |k| FilterKind::ALL.iter().position(|&x| x == k).unwrap();
-        ukf += e[i(FilterKind::Ukf)].pos_rmse_m;
-        aukf += e[i(FilterKind::Aukf)].pos_rmse_m;
-    }
+    let (ukf, aukf) = simulated_rmse(Scenario::Bias);
     assert!(aukf < 0.7 * ukf, "aukf {aukf:.2} m vs ukf {ukf:.2} m");
 }
 

@@ -14,8 +14,9 @@ use std::collections::HashMap;
 
 use nalgebra::{Matrix2, Point2};
 
-use crate::geometry::{Rigid2, rigid};
+use crate::geometry::Rigid2;
 use crate::logs::{LogError, LogReader, MessageData};
+use crate::sensor::Extrinsics;
 use crate::sensor::filters::{RangeFilterConfig, range_filter};
 
 /// Settings of the mean map entropy.
@@ -139,25 +140,16 @@ pub fn read_scans(
     reader: &mut dyn LogReader,
     range: &RangeFilterConfig,
 ) -> Result<Vec<StampedPoints>, LogError> {
-    let mut extrinsics: HashMap<String, Rigid2> = HashMap::new();
+    let mut extrinsics = Extrinsics::default();
     let mut scans = Vec::new();
     while let Some(m) = reader.next_message()? {
         match &m.data {
             MessageData::Transforms {
                 is_static: true,
                 transforms,
-            } => {
-                for t in transforms {
-                    let pose = rigid(t.translation.x, t.translation.y, t.rotation.yaw());
-                    extrinsics.insert(t.child_frame_id.clone(), pose);
-                }
-            }
+            } => extrinsics.add(transforms),
             MessageData::Scan(s) => {
-                let extrinsic = extrinsics
-                    .get(&s.frame_id)
-                    .copied()
-                    .unwrap_or_else(Rigid2::identity);
-                let (data, _) = range_filter(s, &extrinsic, range, None);
+                let (data, _) = range_filter(s, &extrinsics.of(&s.frame_id), range, None);
                 scans.push((m.logged_ns(), data.returns));
             }
             _ => {}
@@ -179,6 +171,7 @@ pub fn place(scans: &[StampedPoints], pose: impl Fn(i64) -> Option<Rigid2>) -> V
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::rigid;
     use rand::{SeedableRng, rngs::StdRng};
     use rand_distr::{Distribution, Normal};
 

@@ -2,14 +2,18 @@
 //!
 //! - `messages` — scan, IMU, odometry and transform messages as the log
 //!   readers produce them;
+//! - [`extrinsics`] — each sensor's pose on the robot, from static
+//!   transforms;
 //! - [`range_data`] — a scan turned into points (returns) and no-return rays
 //!   (misses) in some frame;
 //! - [`filters`] — the range filter, the voxel filter and Cartographer's
 //!   adaptive voxel filter.
 
+pub mod extrinsics;
 pub mod filters;
 mod messages;
 pub mod range_data;
 
+pub use extrinsics::Extrinsics;
 pub use messages::*;
 pub use range_data::RangeData;

@@ -11,13 +11,14 @@ use crate::fusion::MotionModel;
 use crate::fusion::extrapolator::Extrapolator;
 use crate::fusion::filter_motion::FilterMotion;
 use crate::fusion::fuser::FilterKind;
-use crate::geometry::{Rigid2, rigid};
+use crate::geometry::Rigid2;
 use crate::graph::pose_graph::NodeInput;
 use crate::graph::worker::{GraphEvent, GraphWorker};
 use crate::grid::export::{OccupancyMap, merge};
 use crate::grid::submaps::Submap;
 use crate::logs::select::Selection;
 use crate::logs::{LogError, LogReader, Message, MessageData};
+use crate::sensor::Extrinsics;
 
 /// Why a run failed.
 #[derive(Debug, thiserror::Error)]
@@ -117,7 +118,7 @@ pub struct Slam {
     local: LocalSlam,
     graph: GraphWorker,
     /// Sensor frame → tracking frame, from static transforms.
-    extrinsics: HashMap<String, Rigid2>,
+    extrinsics: Extrinsics,
     first_time_ns: Option<i64>,
     last_time_ns: i64,
     scans: u64,
@@ -165,7 +166,7 @@ impl Slam {
         Ok(Self {
             local,
             graph,
-            extrinsics: HashMap::new(),
+            extrinsics: Extrinsics::default(),
             first_time_ns: None,
             last_time_ns: 0,
             scans: 0,
@@ -202,12 +203,7 @@ impl Slam {
             MessageData::Transforms {
                 is_static: true,
                 transforms,
-            } => {
-                for t in transforms {
-                    let pose = rigid(t.translation.x, t.translation.y, t.rotation.yaw());
-                    self.extrinsics.insert(t.child_frame_id.clone(), pose);
-                }
-            }
+            } => self.extrinsics.add(transforms),
             MessageData::Imu(imu) => self.local.motion().add_imu(msg.time_ns, imu),
             MessageData::Odometry(odom) => self.local.add_odometry(msg.time_ns, odom),
             MessageData::Scan(scan) => {
@@ -218,11 +214,7 @@ impl Slam {
                     self.logged_stamps.insert(msg.time_ns, logged);
                 }
                 self.scans += 1;
-                let extrinsic = self
-                    .extrinsics
-                    .get(&scan.frame_id)
-                    .copied()
-                    .unwrap_or_else(Rigid2::identity);
+                let extrinsic = self.extrinsics.of(&scan.frame_id);
                 match self.local.add_scan(msg.time_ns, scan, &extrinsic) {
                     Ok(result) => self.on_scan(result, sink),
                     Err(Skipped::NoReturns) => {
