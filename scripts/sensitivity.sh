@@ -32,6 +32,7 @@ figures = {
     "ATE (m)": lambda r: (r.get("reference") or {}).get("ate_rmse_m"),
     "trans abs (m)": lambda r: (r.get("relations") or {}).get("trans_abs_mean_m"),
     "rot abs (°)": lambda r: (r.get("relations") or {}).get("rot_abs_mean_deg"),
+    "map entropy (nats, lower is crisper)": lambda r: (r.get("map_entropy") or {}).get("mean_entropy"),
 }
 runs = {v: json.load(open(f"{out}/{v}.json"))[0]["rows"] for v in values}
 variants = [r["variant"] for r in runs[values[0]]]
