@@ -55,9 +55,10 @@ struct Consistency {
     reference: Option<MapEntropy>,
 }
 
-/// A reference scan must be stamped this close to a reference pose (a sparse
-/// reference is not interpolated).
-const REFERENCE_STAMP_TOLERANCE_NS: i64 = 1_000_000;
+/// A scan is placed by the reference only at a reference pose's own stamp,
+/// to within TUM's microseconds: a sparse reference is not interpolated,
+/// and a log written in bursts (intel) stamps different scans 0.1 ms apart.
+const REFERENCE_STAMP_TOLERANCE_NS: i64 = 1_000;
 
 fn consistency(
     log: &std::path::Path,
