@@ -15,6 +15,7 @@ use std::collections::HashMap;
 use nalgebra::{Matrix2, Point2};
 
 use crate::geometry::Rigid2;
+use crate::logs::select::{SelectOptions, Selection};
 use crate::logs::{LogError, LogReader, MessageData};
 use crate::sensor::Extrinsics;
 use crate::sensor::filters::{RangeFilterConfig, range_filter};
@@ -133,16 +134,20 @@ pub fn mean_map_entropy(points: &[Point2<f64>], cfg: &EntropyConfig) -> Option<M
 /// A scan's stamp and its returns in the tracking frame.
 pub type StampedPoints = (i64, Vec<Point2<f64>>);
 
-/// Every scan of a log: the stamp the log gives it (the one trajectories
-/// are written with) and its returns in the tracking frame, range-filtered
-/// with `range` and placed by the log's static transforms.
+/// Every scan of a log's selected scan stream, read as the SLAM pipeline
+/// reads it (`select`: the stream chosen, time order, late messages
+/// dropped): the stamp the log gives it (the one trajectories are written
+/// with) and its returns in the tracking frame, range-filtered with `range`
+/// and placed by the log's static transforms.
 pub fn read_scans(
-    reader: &mut dyn LogReader,
+    reader: Box<dyn LogReader + '_>,
+    select: SelectOptions,
     range: &RangeFilterConfig,
 ) -> Result<Vec<StampedPoints>, LogError> {
+    let mut selection = Selection::new(reader, select);
     let mut extrinsics = Extrinsics::default();
     let mut scans = Vec::new();
-    while let Some(m) = reader.next_message()? {
+    while let Some(m) = selection.next_message()? {
         match &m.data {
             MessageData::Transforms {
                 is_static: true,
@@ -166,6 +171,15 @@ pub fn place(scans: &[StampedPoints], pose: impl Fn(i64) -> Option<Rigid2>) -> V
         .filter_map(|(t, points)| Some((pose(*t)?, points)))
         .flat_map(|(p, points)| points.iter().map(move |q| p * q))
         .collect()
+}
+
+/// The mean map entropy of `scans` placed at `pose(stamp)`.
+pub fn entropy_at(
+    scans: &[StampedPoints],
+    pose: impl Fn(i64) -> Option<Rigid2>,
+    cfg: &EntropyConfig,
+) -> Option<MapEntropy> {
+    mean_map_entropy(&place(scans, pose), cfg)
 }
 
 #[cfg(test)]

@@ -7,7 +7,6 @@ use std::path::{Path, PathBuf};
 
 use mapwright_engine::eval::consistency::{self, EntropyConfig, MapEntropy};
 use mapwright_engine::eval::{self, RelationErrors, relations::Relation, trajectory};
-use mapwright_engine::sensor::filters::RangeFilterConfig;
 use mapwright_engine::slam::{Mode, MotionModelKind, PointFilterKind, SlamConfig};
 
 use super::run::{Summary, run_to_dir};
@@ -156,11 +155,18 @@ pub fn run_variants(
         trajectories.push(scored);
     }
     // After the runs, so that the scans held here count in no run's peak RSS.
-    let mut reader = super::open_log(log)?;
-    let scans = consistency::read_scans(reader.as_mut(), &RangeFilterConfig::default())?;
+    // The scans the runs matched: the config's stream and range filter.
+    let scans = consistency::read_scans(
+        super::open_log(log)?,
+        base.input.clone(),
+        &base.local.range_filter,
+    )?;
     for (row, scored) in rows.iter_mut().zip(&trajectories) {
-        let placed = consistency::place(&scans, |t| trajectory::pose_at(scored, t));
-        row.map_entropy = consistency::mean_map_entropy(&placed, &EntropyConfig::default());
+        row.map_entropy = consistency::entropy_at(
+            &scans,
+            |t| trajectory::pose_at(scored, t),
+            &EntropyConfig::default(),
+        );
     }
     Ok(rows)
 }

@@ -8,6 +8,7 @@ use anyhow::Context;
 use mapwright_engine::eval;
 use mapwright_engine::eval::consistency::{self, EntropyConfig, MapEntropy};
 use mapwright_engine::geometry::Rigid2;
+use mapwright_engine::logs::select::SelectOptions;
 use mapwright_engine::sensor::filters::RangeFilterConfig;
 
 /// Arguments of `eval`.
@@ -33,7 +34,8 @@ pub struct Args {
     /// The log the trajectory was computed from: also score how crisp the
     /// map its scans make at the trajectory's poses is (mean map entropy,
     /// lower is crisper); with --reference, at the reference's poses too,
-    /// on the same scans.
+    /// on the same scans. Its first scan stream is read, as `run` reads it
+    /// by default.
     #[arg(long)]
     pub log: Option<PathBuf>,
     /// With --log: the neighbourhood radius of the map entropy, m. It sets
@@ -66,18 +68,18 @@ fn consistency(
     estimate: &eval::Trajectory,
     reference: Option<&eval::Trajectory>,
 ) -> anyhow::Result<Consistency> {
-    let mut reader = super::open_log(log)?;
-    let scans = consistency::read_scans(reader.as_mut(), &RangeFilterConfig::default())
-        .with_context(|| format!("cannot read {}", log.display()))?;
+    let scans = consistency::read_scans(
+        super::open_log(log)?,
+        SelectOptions::default(),
+        &RangeFilterConfig::default(),
+    )
+    .with_context(|| format!("cannot read {}", log.display()))?;
+    // The first reference pose at or after `t − tolerance`, if within it.
     let at_reference = |t: i64| -> Option<Rigid2> {
         let r = reference?;
-        let i = r.partition_point(|p| p.0 < t);
-        [i.checked_sub(1), Some(i)]
-            .into_iter()
-            .flatten()
-            .filter_map(|k| r.get(k))
-            .filter(|p| (p.0 - t).abs() <= REFERENCE_STAMP_TOLERANCE_NS)
-            .min_by_key(|p| (p.0 - t).abs())
+        let i = r.partition_point(|p| p.0 < t - REFERENCE_STAMP_TOLERANCE_NS);
+        r.get(i)
+            .filter(|p| p.0 <= t + REFERENCE_STAMP_TOLERANCE_NS)
             .map(|p| p.1)
     };
     let at_estimate = |t: i64| eval::trajectory::pose_at(estimate, t);
@@ -90,10 +92,8 @@ fn consistency(
         .collect();
     Ok(Consistency {
         scans: scans.len(),
-        estimate: consistency::mean_map_entropy(&consistency::place(&scans, at_estimate), cfg),
-        reference: reference.and_then(|_| {
-            consistency::mean_map_entropy(&consistency::place(&scans, at_reference), cfg)
-        }),
+        estimate: consistency::entropy_at(&scans, at_estimate, cfg),
+        reference: reference.and_then(|_| consistency::entropy_at(&scans, at_reference, cfg)),
     })
 }
 
