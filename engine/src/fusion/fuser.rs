@@ -19,6 +19,7 @@
 //!   IMU); `ukf` and `aukf` are the filters of [`super::ukf`].
 
 use super::odometry_buffer::same_pose;
+use super::rewind::{History, Input};
 use super::ukf::{Ukf, UkfConfig, UpdateDiagnostics};
 use crate::geometry::{Rigid2, normalize_angle, rigid, xyt};
 use crate::sensor::{Imu, Odometry, Pose2};
@@ -101,12 +102,22 @@ pub struct Fuser {
     /// Set by the first absolute pose: from then on the filter's pose is
     /// observed and is no longer re-anchored.
     absolute: bool,
+    /// The AUKF's recent inputs, to re-run a slip's first readings
+    /// rejected (see [`super::rewind`]); off for the other kinds.
+    history: History,
 }
 
 impl Fuser {
     /// A fuser at the origin; `config` is used by `ukf` and `aukf` (the
     /// latter also reads `config.adaptive`).
     pub fn new(kind: FilterKind, config: &UkfConfig) -> Self {
+        let slip = &config.adaptive.slip;
+        let history = match kind {
+            FilterKind::Aukf if slip.rewind && config.adaptive.gate_probability.is_some() => {
+                History::new(slip.window, slip.max_seconds)
+            }
+            _ => History::default(),
+        };
         let estimator = match kind {
             FilterKind::Odom => Estimator::DeadReckoning {
                 x: 0.0,
@@ -128,6 +139,7 @@ impl Fuser {
             scan_odometry: None,
             stall_origin: None,
             absolute: false,
+            history,
         }
     }
 
@@ -169,6 +181,100 @@ impl Fuser {
 
     /// Feeds an IMU message: its yaw rate about the estimated up axis.
     pub fn add_imu(&mut self, time_ns: i64, imu: &Imu) {
+        self.feed(Input::Imu(time_ns, Box::new(imu.clone())));
+    }
+
+    /// Feeds a yaw rate about the vertical, rad/s.
+    pub fn add_yaw_rate(&mut self, time_ns: i64, rate: f64) {
+        self.feed(Input::YawRate(time_ns, rate));
+    }
+
+    /// Feeds a wheel odometry message. A message that declares twist
+    /// variances for forward speed and yaw rate is a twist measurement with
+    /// that noise (the driver knows its wheels: a skid-steer robot's yaw
+    /// rate is far worse than a differential drive's, and differencing poses
+    /// would add the stamps' jitter); otherwise its pose is differenced.
+    pub fn add_odometry(&mut self, time_ns: i64, odom: &Odometry) -> Option<UpdateDiagnostics> {
+        self.feed(Input::Odometry(time_ns, Box::new(odom.clone())))
+    }
+
+    /// Feeds the wheel odometry pose a scan carries (differenced into speed
+    /// and yaw rate); returns the filter's update diagnostics.
+    ///
+    /// The same pose as the previous scan's says nothing — the robot
+    /// stands, or the odometry lags (see `Extrapolator`) — and is skipped:
+    /// the filter's rates carry the prediction on. When the odometry
+    /// drives the filter, its catch-up is composed onto the filter's pose
+    /// where the odometry last changed, as the extrapolator does: what the
+    /// filter extrapolated (and the scan matcher followed: along a corridor
+    /// the scans hardly correct it) is replaced, not added to or left short.
+    pub fn add_odometry_pose(&mut self, time_ns: i64, pose: Pose2) -> Option<UpdateDiagnostics> {
+        self.feed(Input::OdometryPose(time_ns, pose))
+    }
+
+    /// Feeds an absolute pose (a scan match); dead reckoning adopts it.
+    pub fn add_pose(&mut self, time_ns: i64, pose: &Rigid2) -> Option<UpdateDiagnostics> {
+        self.feed(Input::Pose(time_ns, *pose))
+    }
+
+    /// Sets the pose without a measurement (the start of a trajectory); it
+    /// is absolute from then on.
+    pub fn set_pose(&mut self, time_ns: i64, pose: &Rigid2) {
+        self.feed(Input::SetPose(time_ns, *pose));
+    }
+
+    /// Predicts the estimate forward to `time_ns` with the last gyro rate.
+    pub fn advance_to(&mut self, time_ns: i64) {
+        self.feed(Input::Advance(time_ns));
+    }
+
+    /// Applies `input`, recording it when the history is on; when it makes
+    /// the slip detector flag a slip, re-runs the history with the
+    /// detector's window rejected.
+    fn feed(&mut self, input: Input) -> Option<UpdateDiagnostics> {
+        if !self.history.is_on() {
+            return self.apply(&input);
+        }
+        // A clone starts without a history, so this copies only the state.
+        let before = input.is_odometry().then(|| self.clone());
+        let d = self.apply(&input);
+        let slipped = match self.filter().and_then(Ukf::slip_detector) {
+            Some(s) if d.is_some() && input.is_odometry() && s.began() => s.slip_readings(),
+            _ => 0,
+        };
+        self.history.record(input, before.filter(|_| d.is_some()));
+        if slipped == 0 {
+            return d;
+        }
+        let Some((mut fuser, inputs, updates)) = self.history.rewind(slipped) else {
+            return d;
+        };
+        if let Estimator::Filter(f) = &mut fuser.estimator {
+            f.reject_odometry(updates);
+        }
+        let mut last = None;
+        for i in &inputs {
+            last = fuser.apply(i);
+        }
+        fuser.history = std::mem::take(&mut self.history);
+        *self = fuser;
+        last
+    }
+
+    fn apply(&mut self, input: &Input) -> Option<UpdateDiagnostics> {
+        match input {
+            Input::Imu(t, imu) => self.on_imu(*t, imu),
+            Input::YawRate(t, rate) => self.on_yaw_rate(*t, *rate),
+            Input::Odometry(t, odom) => return self.on_odometry(*t, odom),
+            Input::OdometryPose(t, pose) => return self.on_odometry_pose(*t, *pose),
+            Input::Pose(t, pose) => return self.on_pose(*t, pose),
+            Input::SetPose(t, pose) => self.on_set_pose(*t, pose),
+            Input::Advance(t) => self.advance(*t),
+        }
+        None
+    }
+
+    fn on_imu(&mut self, time_ns: i64, imu: &Imu) {
         let a = &imu.linear_acceleration;
         let w = &imu.angular_velocity;
         if ![a.x, a.y, a.z, w.x, w.y, w.z].iter().all(|v| v.is_finite()) {
@@ -185,11 +291,10 @@ impl Fuser {
         } else {
             w.z
         };
-        self.add_yaw_rate(time_ns, rate);
+        self.on_yaw_rate(time_ns, rate);
     }
 
-    /// Feeds a yaw rate about the vertical, rad/s.
-    pub fn add_yaw_rate(&mut self, time_ns: i64, rate: f64) {
+    fn on_yaw_rate(&mut self, time_ns: i64, rate: f64) {
         if !rate.is_finite() || self.gyro.is_some_and(|(t, _)| time_ns <= t) {
             return;
         }
@@ -197,12 +302,7 @@ impl Fuser {
         self.gyro = Some((time_ns, rate));
     }
 
-    /// Feeds a wheel odometry message. A message that declares twist
-    /// variances for forward speed and yaw rate is a twist measurement with
-    /// that noise (the driver knows its wheels: a skid-steer robot's yaw
-    /// rate is far worse than a differential drive's, and differencing poses
-    /// would add the stamps' jitter); otherwise its pose is differenced.
-    pub fn add_odometry(&mut self, time_ns: i64, odom: &Odometry) -> Option<UpdateDiagnostics> {
+    fn on_odometry(&mut self, time_ns: i64, odom: &Odometry) -> Option<UpdateDiagnostics> {
         // Odometry messages of their own: no scan-carried stall to mend.
         self.stall_origin = None;
         let (vv, ww) = (odom.twist_covariance[0], odom.twist_covariance[35]);
@@ -219,17 +319,7 @@ impl Fuser {
         self.add_odometry_measurement(time_ns, odom.pose2(), twist)
     }
 
-    /// Feeds the wheel odometry pose a scan carries (differenced into speed
-    /// and yaw rate); returns the filter's update diagnostics.
-    ///
-    /// The same pose as the previous scan's says nothing — the robot
-    /// stands, or the odometry lags (see `Extrapolator`) — and is skipped:
-    /// the filter's rates carry the prediction on. When the odometry
-    /// drives the filter, its catch-up is composed onto the filter's pose
-    /// where the odometry last changed, as the extrapolator does: what the
-    /// filter extrapolated (and the scan matcher followed: along a corridor
-    /// the scans hardly correct it) is replaced, not added to or left short.
-    pub fn add_odometry_pose(&mut self, time_ns: i64, pose: Pose2) -> Option<UpdateDiagnostics> {
+    fn on_odometry_pose(&mut self, time_ns: i64, pose: Pose2) -> Option<UpdateDiagnostics> {
         let reading = Rigid2::from(pose);
         let repeated = self
             .scan_odometry
@@ -376,8 +466,7 @@ impl Fuser {
         }
     }
 
-    /// Feeds an absolute pose (a scan match); dead reckoning adopts it.
-    pub fn add_pose(&mut self, time_ns: i64, pose: &Rigid2) -> Option<UpdateDiagnostics> {
+    fn on_pose(&mut self, time_ns: i64, pose: &Rigid2) -> Option<UpdateDiagnostics> {
         self.advance(time_ns);
         self.absolute = true;
         let (px, py, pt) = xyt(&(self.anchor.inverse() * pose));
@@ -390,9 +479,7 @@ impl Fuser {
         }
     }
 
-    /// Sets the pose without a measurement (the start of a trajectory); it
-    /// is absolute from then on.
-    pub fn set_pose(&mut self, time_ns: i64, pose: &Rigid2) {
+    fn on_set_pose(&mut self, time_ns: i64, pose: &Rigid2) {
         self.time_ns = Some(self.time_ns.map_or(time_ns, |t| t.max(time_ns)));
         self.anchor = Rigid2::identity();
         self.absolute = true;
@@ -407,11 +494,6 @@ impl Fuser {
         self.gyro
             .filter(|&(t, _)| time_ns - t <= GYRO_STALE_NS)
             .map(|(_, r)| r)
-    }
-
-    /// Predicts the estimate forward to `time_ns` with the last gyro rate.
-    pub fn advance_to(&mut self, time_ns: i64) {
-        self.advance(time_ns);
     }
 
     fn advance(&mut self, time_ns: i64) {

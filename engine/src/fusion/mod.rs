@@ -12,6 +12,7 @@ pub mod filter_motion;
 pub mod fuser;
 mod odometry_buffer;
 pub mod replay;
+mod rewind;
 pub mod slip;
 pub mod ukf;
 pub mod unscented;

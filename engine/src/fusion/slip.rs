@@ -35,6 +35,12 @@ pub struct SlipConfig {
     /// Longest odometry lag behind the gyro that is searched for, s; 0
     /// compares the two at the same time.
     pub max_lag_seconds: f64,
+    /// When a slip is detected, re-run the filter from before the window's
+    /// first reading with the whole window rejected (see
+    /// [`super::rewind`]): the readings that led up to the detection were
+    /// the slip's first ones, and accepted they bend the heading and the
+    /// gyro-bias estimate.
+    pub rewind: bool,
 }
 
 impl Default for SlipConfig {
@@ -44,6 +50,7 @@ impl Default for SlipConfig {
             probability: 0.9999,
             max_seconds: 3.0,
             max_lag_seconds: 1.0,
+            rewind: true,
         }
     }
 }
@@ -96,6 +103,8 @@ pub struct SlipDetector {
     recent: VecDeque<f64>,
     /// Seconds the current slip has lasted, if one is flagged.
     slipping_s: Option<f64>,
+    /// Whether the last observation began a slip.
+    began: bool,
     /// Time of the filter, s, as the predictions advanced it.
     now_s: f64,
     /// `(time s, yaw rate)` of the gyro over the last `max_lag_seconds`.
@@ -115,6 +124,7 @@ impl SlipDetector {
             clip,
             recent: VecDeque::with_capacity(config.window),
             slipping_s: None,
+            began: false,
             now_s: 0.0,
             gyro: VecDeque::new(),
             lag_fit: vec![0.0; lags],
@@ -180,6 +190,7 @@ impl SlipDetector {
         let n = self.recent.len() as f64;
         let z = self.recent.iter().sum::<f64>() / n.sqrt();
         let disagrees = self.recent.len() == self.config.window && z.abs() > self.bound;
+        self.began = disagrees && self.slipping_s.is_none();
         self.slipping_s = match (disagrees, self.slipping_s) {
             (false, _) => None,
             (true, None) => Some(0.0),
@@ -187,6 +198,28 @@ impl SlipDetector {
         };
         self.slipping_s
             .is_some_and(|s| s <= self.config.max_seconds)
+    }
+
+    /// Whether the last observation began a slip: the window's readings, not
+    /// only the last one, were taken while the wheels slipped.
+    pub fn began(&self) -> bool {
+        self.began
+    }
+
+    /// How many of the last readings the slip took, by the change point of
+    /// the window's mean: the `k` that maximises |sum of the last k| / √k
+    /// (the likelihood ratio of a step in the mean k readings ago).
+    pub fn slip_readings(&self) -> usize {
+        let mut sum = 0.0;
+        let mut best = (0.0, 0);
+        for (k, e) in self.recent.iter().rev().enumerate() {
+            sum += e;
+            let score = sum.abs() / ((k + 1) as f64).sqrt();
+            if score > best.0 {
+                best = (score, k + 1);
+            }
+        }
+        best.1
     }
 
     /// The lag behind the gyro that fits the wheels best so far, s.

@@ -230,6 +230,9 @@ pub struct Ukf {
     slip: Option<SlipDetector>,
     /// Seconds predicted since the last odometry update (for the detector).
     since_odometry_s: f64,
+    /// Odometry updates still to be rejected as slipping whatever the
+    /// detector says (a re-run of a slip's first readings).
+    forced_rejections: usize,
 }
 
 fn squares<const M: usize>(std: &[f64; M]) -> SVector<f64, M> {
@@ -291,6 +294,7 @@ impl Ukf {
             sigmas: None,
             since_update_s: 0.0,
             since_odometry_s: 0.0,
+            forced_rejections: 0,
             slip: adaptive
                 .as_ref()
                 .filter(|a| a.gate_probability.is_some())
@@ -324,6 +328,17 @@ impl Ukf {
     /// slip detector has fitted it (`None` without a detector).
     pub fn odometry_lag_s(&self) -> Option<f64> {
         self.slip.as_ref().map(SlipDetector::lag_s)
+    }
+
+    /// The wheel-slip detector, if gated and configured.
+    pub fn slip_detector(&self) -> Option<&SlipDetector> {
+        self.slip.as_ref()
+    }
+
+    /// Rejects the next `n` odometry updates as if the wheels slipped (the
+    /// detector still sees them).
+    pub fn reject_odometry(&mut self, n: usize) {
+        self.forced_rejections = n;
     }
 
     /// Sets the pose part of the state (and forgets propagated sigma points).
@@ -496,6 +511,9 @@ impl Ukf {
                 (Some(d), 2) => d.observe(nu[1], s[(1, 1)].sqrt(), self.since_odometry_s),
                 _ => false,
             };
+            let forced = self.forced_rejections > 0;
+            self.forced_rejections = self.forced_rejections.saturating_sub(1);
+            let slipping = slipping || forced;
             let mut r_used = r_diag;
             for i in 0..M {
                 let c = if slipping {

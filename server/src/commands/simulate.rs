@@ -17,8 +17,11 @@ pub struct Args {
     /// Noise scenario: gaussian, heavy-tailed, slip or bias; all four if not given.
     #[arg(long)]
     pub scenario: Option<Scenario>,
-    /// Number of seeds (runs) per scenario.
-    #[arg(long, default_value_t = 20)]
+    /// Number of seeds (runs) per scenario. One run's error is mostly its
+    /// heading's random walk, so a mean over 20 seeds moves by 15 % from
+    /// one set of seeds to the next; 200 take about 4 s per scenario on 2
+    /// cores.
+    #[arg(long, default_value_t = 200)]
     pub seeds: u64,
     /// Configuration TOML (its `[fusion]` table is used); defaults if not given.
     #[arg(long)]
