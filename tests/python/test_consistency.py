@@ -46,10 +46,13 @@ def mean_map_entropy(points, radius):
     return total / scored, scored
 
 
-def test_eval_scores_map_entropy_like_the_definition(mapwright, tmp_path):
-    poses = [(1.0 + 0.5 * k, 1.0 + 0.25 * k, 0.3 * k) for k in range(6)]
+POSES = [(1.0 + 0.5 * k, 1.0 + 0.25 * k, 0.3 * k) for k in range(6)]
+
+
+def room_log(tmp_path):
+    """A CARMEN log of six FLASER scans of the room, at POSES, one a second from t = 100 s."""
     lines = []
-    for k, (x, y, th) in enumerate(poses):
+    for k, (x, y, th) in enumerate(POSES):
         r = room_ranges(x, y, th)
         t = 100.0 + k
         lines.append(
@@ -57,12 +60,32 @@ def test_eval_scores_map_entropy_like_the_definition(mapwright, tmp_path):
         )
     log = tmp_path / "room.clf"
     log.write_text("\n".join(lines) + "\n")
+    return log
 
-    def tum(rows):
-        return "".join(
-            f"{100.0 + k:.6f} {x:.9f} {y:.9f} 0 0 0 {math.sin(a / 2):.12f} {math.cos(a / 2):.12f}\n"
-            for k, (x, y, a) in enumerate(rows)
-        )
+
+def tum(rows):
+    return "".join(
+        f"{100.0 + k:.6f} {x:.9f} {y:.9f} 0 0 0 {math.sin(a / 2):.12f} {math.cos(a / 2):.12f}\n"
+        for k, (x, y, a) in enumerate(rows)
+    )
+
+
+def placed(rows, max_range=math.inf):
+    """The room scans' returns up to max_range, each scan placed at its row's pose."""
+    points = []
+    for (x, y, a), (sx, sy, sth) in zip(rows, POSES):
+        for i, r in enumerate(room_ranges(sx, sy, sth)):
+            if r > max_range:
+                continue
+            b = -math.pi / 2 + i * math.pi / 180
+            lx, ly = r * math.cos(b), r * math.sin(b)
+            points.append((x + math.cos(a) * lx - math.sin(a) * ly, y + math.sin(a) * lx + math.cos(a) * ly))
+    return points
+
+
+def test_eval_scores_map_entropy_like_the_definition(mapwright, tmp_path):
+    poses = POSES
+    log = room_log(tmp_path)
 
     # The true poses, and the same with every other scan 2° and 4 cm off.
     true_traj, off_traj = tmp_path / "true.tum", tmp_path / "off.tum"
@@ -75,12 +98,7 @@ def test_eval_scores_map_entropy_like_the_definition(mapwright, tmp_path):
         out = json.loads(mapwright("eval", traj, "--log", log, "--entropy-radius", "0.3", "--json").stdout)
         mme = out["map_entropy"]
         assert mme["scans"] == 6
-        points = []
-        for (x, y, a), (sx, sy, sth) in zip(rows, poses):
-            for i, r in enumerate(room_ranges(sx, sy, sth)):
-                b = -math.pi / 2 + i * math.pi / 180
-                lx, ly = r * math.cos(b), r * math.sin(b)
-                points.append((x + math.cos(a) * lx - math.sin(a) * ly, y + math.sin(a) * lx + math.cos(a) * ly))
+        points = placed(rows)
         expected, scored = mean_map_entropy(points, 0.3)
         e = mme["estimate"]
         assert e["points"] == len(points) == 1080
@@ -102,3 +120,23 @@ def test_eval_log_alone_and_bad_radius(mapwright, tmp_path):
     assert "map entropy over 0 scans" in proc.stdout and "nothing to score" in proc.stdout, proc.stdout
     proc = mapwright("eval", traj, "--log", log, "--entropy-radius", "nan", check=False)
     assert proc.returncode != 0 and "--entropy-radius" in proc.stderr, proc.stderr
+
+
+def test_eval_reads_the_scans_as_the_runs_config_says(mapwright, tmp_path):
+    log = room_log(tmp_path)
+    traj = tmp_path / "true.tum"
+    traj.write_text(tum(POSES))
+    # The run's range filter: returns beyond 3 m are not in its map.
+    config = tmp_path / "config.toml"
+    config.write_text("[local.range_filter]\nmax_range = 3.0\n")
+    out = json.loads(mapwright("eval", traj, "--log", log, "--config", config, "--json").stdout)
+    e = out["map_entropy"]["estimate"]
+    points = placed(POSES, max_range=3.0)
+    expected, scored = mean_map_entropy(points, 0.3)
+    assert 0 < e["points"] == len(points) < 1080, (e, len(points))
+    assert e["scored"] == scored and abs(e["mean_entropy"] - expected) < 1e-3, (e, expected, scored)
+    # The scan stream: named, and an error naming it when the log has none.
+    ok = json.loads(mapwright("eval", traj, "--log", log, "--scan-topic", "FLASER", "--json").stdout)
+    assert ok["map_entropy"]["estimate"]["points"] == 1080
+    proc = mapwright("eval", traj, "--log", log, "--scan-topic", "/scan", check=False)
+    assert proc.returncode == 1 and "'/scan'" in proc.stderr and "FLASER" in proc.stderr, proc.stderr

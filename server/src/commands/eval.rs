@@ -8,8 +8,7 @@ use anyhow::Context;
 use mapwright_engine::eval;
 use mapwright_engine::eval::consistency::{self, EntropyConfig, MapEntropy};
 use mapwright_engine::geometry::Rigid2;
-use mapwright_engine::logs::select::SelectOptions;
-use mapwright_engine::sensor::filters::RangeFilterConfig;
+use mapwright_engine::slam::SlamConfig;
 
 /// Arguments of `eval`.
 #[derive(Debug, clap::Args)]
@@ -34,10 +33,20 @@ pub struct Args {
     /// The log the trajectory was computed from: also score how crisp the
     /// map its scans make at the trajectory's poses is (mean map entropy,
     /// lower is crisper); with --reference, at the reference's poses too,
-    /// on the same scans. Its first scan stream is read, as `run` reads it
-    /// by default.
+    /// on the same scans. The scans are read as the run read them: the
+    /// scan stream and range filter of --config (the `config.toml` a run
+    /// writes next to its results), else the defaults (the first scan
+    /// stream).
     #[arg(long)]
     pub log: Option<PathBuf>,
+    /// With --log: the run's configuration, for its scan stream and range
+    /// filter.
+    #[arg(long, requires = "log")]
+    pub config: Option<PathBuf>,
+    /// With --log: the scan topic (default: the config's, else the first
+    /// scan stream).
+    #[arg(long, requires = "log")]
+    pub scan_topic: Option<String>,
     /// With --log: the neighbourhood radius of the map entropy, m. It sets
     /// the scale judged: misplaced scans farther apart than this look like
     /// two crisp walls.
@@ -62,16 +71,24 @@ struct Consistency {
 /// and a log written in bursts (intel) stamps different scans 0.1 ms apart.
 const REFERENCE_STAMP_TOLERANCE_NS: i64 = 1_000;
 
+/// What `--log` scores: the log, read as the run read it, and the entropy's
+/// settings.
+struct Scoring<'a> {
+    log: &'a std::path::Path,
+    run: SlamConfig,
+    entropy: EntropyConfig,
+}
+
 fn consistency(
-    log: &std::path::Path,
-    cfg: &EntropyConfig,
+    scoring: &Scoring,
     estimate: &eval::Trajectory,
     reference: Option<&eval::Trajectory>,
 ) -> anyhow::Result<Consistency> {
+    let Scoring { log, run, entropy } = scoring;
     let scans = consistency::read_scans(
         super::open_log(log)?,
-        SelectOptions::default(),
-        &RangeFilterConfig::default(),
+        run.input.clone(),
+        &run.local.range_filter,
     )
     .with_context(|| format!("cannot read {}", log.display()))?;
     // The first reference pose at or after `t − tolerance`, if within it.
@@ -92,8 +109,8 @@ fn consistency(
         .collect();
     Ok(Consistency {
         scans: scans.len(),
-        estimate: consistency::entropy_at(&scans, at_estimate, cfg),
-        reference: reference.and_then(|_| consistency::entropy_at(&scans, at_reference, cfg)),
+        estimate: consistency::entropy_at(&scans, at_estimate, entropy),
+        reference: reference.and_then(|_| consistency::entropy_at(&scans, at_reference, entropy)),
     })
 }
 
@@ -142,16 +159,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "--entropy-radius must be in 0.01..=5 m, got {}",
         args.entropy_radius
     );
-    let cfg = EntropyConfig {
-        radius: args.entropy_radius,
-        ..EntropyConfig::default()
+    let scoring = match &args.log {
+        Some(log) => {
+            let mut run = super::load_config_file(args.config.as_deref())?;
+            if args.scan_topic.is_some() {
+                run.input.scan_topic.clone_from(&args.scan_topic);
+            }
+            let entropy = EntropyConfig {
+                radius: args.entropy_radius,
+                ..EntropyConfig::default()
+            };
+            Some(Scoring { log, run, entropy })
+        }
+        None => None,
     };
     if let Some(path) = &args.relations {
         let e = eval::relation_errors(&traj, &super::load_relations(path)?);
-        let c = args
-            .log
-            .as_deref()
-            .map(|l| consistency(l, &cfg, &traj, None))
+        let c = scoring
+            .as_ref()
+            .map(|s| consistency(s, &traj, None))
             .transpose()?;
         if args.json {
             println!(
@@ -186,10 +212,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         return Ok(());
     }
     let Some(path) = &args.reference else {
-        let Some(log) = &args.log else {
+        let Some(scoring) = &scoring else {
             anyhow::bail!("give --relations FILE, --reference FILE or --log LOG");
         };
-        let c = consistency(log, &cfg, &traj, None)?;
+        let c = consistency(scoring, &traj, None)?;
         if args.json {
             println!(
                 "{}",
@@ -206,10 +232,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(out) = &args.errors {
         write_errors(out, &traj, &reference)?;
     }
-    let c = args
-        .log
-        .as_deref()
-        .map(|l| consistency(l, &cfg, &traj, Some(&reference)))
+    let c = scoring
+        .as_ref()
+        .map(|s| consistency(s, &traj, Some(&reference)))
         .transpose()?;
     if args.json {
         println!(
