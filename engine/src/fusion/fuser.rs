@@ -258,7 +258,10 @@ impl Fuser {
         }
         fuser.history = std::mem::take(&mut self.history);
         *self = fuser;
-        last
+        last.map(|d| UpdateDiagnostics {
+            rewound: updates,
+            ..d
+        })
     }
 
     fn apply(&mut self, input: &Input) -> Option<UpdateDiagnostics> {

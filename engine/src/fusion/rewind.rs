@@ -155,12 +155,14 @@ mod tests {
 
     /// A straight drive at 1 m/s for 20 s, no noise; from 8 s to 9 s the
     /// wheels slip, reporting 1.5 m/s and a 0.15 rad/s turn. The final
-    /// pose of the AUKF, with and without the rewind.
-    fn drive(rewind: bool, slip: bool) -> Pose2 {
+    /// pose of the AUKF, with and without the rewind, and what the updates
+    /// that rewound report.
+    fn drive(rewind: bool, slip: bool) -> (Pose2, Vec<usize>) {
         let mut config = UkfConfig::default();
         config.adaptive.slip.rewind = rewind;
         let mut f = Fuser::new(FilterKind::Aukf, &config);
         let mut odom = Pose2::default();
+        let mut rewound = Vec::new();
         for i in 0..=2000 {
             let t = i64::from(i) * 10_000_000;
             f.add_yaw_rate(t, 0.0);
@@ -173,16 +175,21 @@ mod tests {
                     odom.y += v * 0.04 * mid.sin();
                     odom.theta += w * 0.04;
                 }
-                f.add_odometry_pose(t, odom);
+                if let Some(d) = f.add_odometry_pose(t, odom) {
+                    rewound.extend((d.rewound > 0).then_some(d.rewound));
+                }
             }
         }
-        f.pose()
+        (f.pose(), rewound)
     }
 
     #[test]
     fn a_slips_first_readings_are_taken_back() {
-        let off = drive(false, true);
-        let on = drive(true, true);
+        let (off, none) = drive(false, true);
+        let (on, rewound) = drive(true, true);
+        // Flagged at the fifth slipping reading: those five are re-run.
+        assert!(none.is_empty());
+        assert_eq!(rewound, [5]);
         // Truth: (20, 0), heading 0. Without the rewind the five readings
         // up to the detection turned the heading by 2 mrad and added 3 cm.
         assert!(off.theta.abs() > 1e-3, "{off:?}");

@@ -189,6 +189,11 @@ pub struct UpdateDiagnostics {
     pub nis_bound: Option<f64>,
     /// True if the gate fired on some component and its noise was inflated.
     pub gated: bool,
+    /// When this update made the slip detector flag a slip: the odometry
+    /// updates, this one included, taken back and re-run rejected
+    /// ([`super::rewind`]); 0 otherwise. The diagnostics reported for the
+    /// earlier ones were those of their first run.
+    pub rewound: usize,
     /// Process noise variance rates diag(Φ), per second.
     pub q_diag: [f64; N],
     /// Measurement noise variances diag(Ψ) of this sensor.
@@ -566,6 +571,7 @@ impl Ukf {
                 nis,
                 nis_bound: gate.map(|g| g.nis),
                 gated,
+                rewound: 0,
                 q_diag: self.q_rate.into(),
                 r_diag: r_diag.as_slice().to_vec(),
                 p_diag: self.p.diagonal().into(),

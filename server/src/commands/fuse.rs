@@ -115,7 +115,7 @@ fn run_one(
 }
 
 fn csv_header() -> String {
-    let mut h = String::from("time_s,sensor,nu0,nu1,nu2,nis,nis_bound,gated");
+    let mut h = String::from("time_s,sensor,nu0,nu1,nu2,nis,nis_bound,gated,rewound");
     for p in ["q", "r", "p"] {
         for i in 0..if p == "r" { 3 } else { 6 } {
             let _ = write!(h, ",{p}{i}");
@@ -133,10 +133,11 @@ fn csv_row(out: &mut String, t: i64, d: &UpdateDiagnostics) {
     }
     let _ = write!(
         out,
-        ",{:e},{},{}",
+        ",{:e},{},{},{}",
         d.nis,
         cell(d.nis_bound.as_ref()),
-        u8::from(d.gated)
+        u8::from(d.gated),
+        d.rewound
     );
     for v in &d.q_diag {
         let _ = write!(out, ",{v:e}");

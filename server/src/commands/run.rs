@@ -102,6 +102,8 @@ pub struct FusionSummary {
     pub updates: u64,
     /// Updates the χ² gate fired on.
     pub gated: u64,
+    /// Wheel slips detected (each taking its first readings back).
+    pub slips: u64,
     /// Mean normalised innovation squared.
     pub mean_nis: f64,
 }
@@ -231,6 +233,7 @@ pub fn map_log(
             Event::FilterUpdate { update, .. } => {
                 fusion.updates += 1;
                 fusion.gated += u64::from(update.gated);
+                fusion.slips += u64::from(update.rewound > 0);
                 fusion.mean_nis += update.nis;
             }
             Event::Pose { points: p, .. } => {
