@@ -145,6 +145,16 @@ def test_upload_streams_into_the_engine_and_results_match_the_cli(server, mapwri
     status, scans = server.request("GET", f"/api/sessions/{sid}/scans.tum")
     assert status == 200 and scans.decode() == (out / "scans.tum").read_text()
     assert scans.count(b"\n") == 1852  # every scan of the sample matched
+    # The map entropy of the session, of `run` and of `eval --log`, which
+    # reads the log itself and the poses as scans.tum rounds them: one figure.
+    cli = json.loads((out / "summary.json").read_text())["map_entropy"]
+    assert s["summary"]["map_entropy"] == cli, (s["summary"], cli)
+    scored = json.loads(mapwright("eval", out / "scans.tum", "--log", SAMPLE, "--json").stdout)
+    e = scored["map_entropy"]["estimate"]
+    assert (e["points"], e["scored"]) == (cli["points"], cli["scored"]), (e, cli)
+    assert abs(e["mean_entropy"] - cli["mean_entropy"]) < 1e-5, (e, cli)
+    assert cli["points"] > 300_000 and -3 < cli["mean_entropy"] < -2
+    assert s["progress"]["map_entropy"] == cli["mean_entropy"]
     status, pgm = server.request("GET", f"/api/sessions/{sid}/map.pgm")
     assert status == 200 and pgm.startswith(b"P5\n")
     width, height = map(int, pgm.split(b"\n")[2].split())

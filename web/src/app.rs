@@ -498,6 +498,14 @@ impl App {
                                  local.scan_latency_s in the config corrects for it",
                             );
                     }
+                    if let Some(mme) = p.map_entropy {
+                        ui.label(format!("map entropy {mme:.3} nats"))
+                            .on_hover_text(
+                                "how crisp the map is: the mean entropy of the returns \
+                                 within 0.3 m of each; lower is crisper. It needs no \
+                                 ground truth: compare runs of one log by it",
+                            );
+                    }
                     if s.stale_snapshot {
                         ui.colored_label(
                             Color32::DARK_RED,

@@ -81,6 +81,9 @@ pub struct Progress {
     /// estimated so far.
     #[serde(default)]
     pub scan_latency_s: Option<f64>,
+    /// A finished run's mean map entropy, nats (lower is crisper).
+    #[serde(default)]
+    pub map_entropy: Option<f64>,
 }
 
 /// One submap as last received: geometry, pose and decoded cells.
@@ -455,12 +458,12 @@ mod tests {
     }
 
     #[test]
-    fn a_row_carries_the_scan_latency_estimate_and_a_stale_snapshot_flag() {
+    fn a_row_carries_the_scan_latency_estimate_map_entropy_and_a_stale_snapshot_flag() {
         // As the server lists sessions: fields the app does not show are
         // ignored, a missing or null estimate is none.
         let json = r#"{"sessions":[{"id":"a","name":"aces","mode":"baseline",
             "state":"finished","summary":{"scans":7374},"progress":{"percent":100.0,
-            "scans":7374,"scan_latency_s":0.06}},
+            "scans":7374,"scan_latency_s":0.06,"map_entropy":-2.386}},
             {"id":"b","name":"bag","mode":"baseline","state":"finished",
             "progress":{"scans":9,"scan_latency_s":null}},
             {"id":"c","name":"old","mode":"baseline","state":"finished",
@@ -471,6 +474,12 @@ mod tests {
             row.progress.as_ref().and_then(|p| p.scan_latency_s)
         };
         assert_eq!((lag(0), lag(1), lag(2)), (Some(0.06), None, None));
+        let mme: Vec<Option<f64>> = list
+            .sessions
+            .iter()
+            .map(|s| s.progress.as_ref().and_then(|p| p.map_entropy))
+            .collect();
+        assert_eq!(mme, [Some(-2.386), None, None]);
         let stale: Vec<bool> = list.sessions.iter().map(|s| s.stale_snapshot).collect();
         assert_eq!(stale, [false, false, true]);
     }

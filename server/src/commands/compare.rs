@@ -137,7 +137,7 @@ pub fn run_variants(
     let mut trajectories = Vec::new();
     for v in variants {
         eprintln!("{}: mapping {} …", v.name, log.display());
-        let (result, run) = run_to_dir(log, &v.config(base), &out.join(v.name), true)?;
+        let (result, run) = run_to_dir(log, &v.config(base), &out.join(v.name), true, false)?;
         let scored = result.logged(&result.scan_trajectory);
         rows.push(Row {
             variant: v.name.into(),

@@ -5,6 +5,8 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
+use mapwright_engine::eval::consistency::{self, EntropyConfig, MapEntropy};
+use mapwright_engine::eval::trajectory;
 use mapwright_engine::logs::LogReader;
 use mapwright_engine::slam::latency::LatencyEstimate;
 use mapwright_engine::slam::{self, Event, Mode, MotionModelKind, PointFilterKind, SlamConfig};
@@ -82,7 +84,16 @@ pub struct Summary {
     /// without odometry or enough turning); compare with the configured
     /// `local.scan_latency_s`.
     pub scan_latency: Option<LatencyEstimate>,
+    /// How crisp the map is: the mean map entropy of the log's scans at
+    /// the run's scan poses (0.3 m, as `eval --log` and `compare` score
+    /// it; lower is crisper). Computed after the run (not in `wall_s`)
+    /// from a second read of the log; None when the log cannot be read
+    /// again (standard input) or has nothing to score.
+    pub map_entropy: Option<MapEntropy>,
 }
+
+/// Opens the log again, for the map entropy after the run.
+pub type Rescan<'a> = &'a dyn Fn() -> anyhow::Result<Box<dyn LogReader>>;
 
 /// Mean points per matched scan through each filter.
 #[derive(Debug, Clone, Copy, Default, serde::Serialize)]
@@ -150,7 +161,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| super::default_out(Path::new("out"), &args.log));
-    let (_, summary) = run_to_dir(&args.log, &config, &out, args.quiet)?;
+    let (_, summary) = run_to_dir(&args.log, &config, &out, args.quiet, true)?;
     println!(
         "{} scans, {} nodes, {} submaps, {} loop closures; {:.1} s of log in {:.1} s ({:.1}× real time), peak RSS {:.0} MiB",
         summary.scans,
@@ -162,6 +173,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         summary.realtime_factor,
         summary.peak_rss_mib
     );
+    if let Some(e) = summary.map_entropy {
+        println!(
+            "map entropy {:.4} nats (lower is crisper; {} of {} points scored)",
+            e.mean_entropy, e.scored, e.points
+        );
+    }
     if let Some(l) = summary.scan_latency {
         println!(
             "scan stamps lag the odometry by {:.2} s (residual {:.2}°, {:.2}° at 0 s, {} scan pairs); local.scan_latency_s is {:.2} s",
@@ -182,6 +199,7 @@ pub fn run_to_dir(
     config: &SlamConfig,
     out: &Path,
     quiet: bool,
+    map_entropy: bool,
 ) -> anyhow::Result<(slam::RunResult, Summary)> {
     reset_peak_rss();
     let reader = super::open_log(log)?;
@@ -208,7 +226,9 @@ pub fn run_to_dir(
         Event::Warning { message } => bar.println(format!("warning: {message}")),
         _ => {}
     };
-    let result = map_log(reader, config, out, None, sink)
+    let reopen = || super::open_log(log);
+    let rescan: Option<Rescan> = (map_entropy && log != Path::new("-")).then_some(&reopen);
+    let result = map_log(reader, config, out, None, rescan, sink)
         .with_context(|| format!("mapping {}", log.display()));
     bar.finish_and_clear();
     result
@@ -223,6 +243,7 @@ pub fn map_log(
     config: &SlamConfig,
     out: &Path,
     snapshot_every: Option<usize>,
+    rescan: Option<Rescan>,
     mut on_event: impl FnMut(&Event),
 ) -> anyhow::Result<(slam::RunResult, Summary)> {
     let started = Instant::now();
@@ -250,7 +271,7 @@ pub fn map_log(
     let wall_s = started.elapsed().as_secs_f64();
     let map = result.map();
     let n = matched_scans.max(1) as f64;
-    let summary = Summary {
+    let mut summary = Summary {
         mode: config.mode,
         motion_model: config.motion_model(),
         point_filter: config.point_filter(),
@@ -276,7 +297,32 @@ pub fn map_log(
             ..fusion
         }),
         scan_latency: result.scan_latency,
+        map_entropy: None,
     };
+    if let Some(rescan) = rescan {
+        let scored = result.logged(&result.scan_trajectory);
+        let entropy = rescan()
+            .and_then(|reader| {
+                Ok(consistency::read_scans(
+                    reader,
+                    config.input.clone(),
+                    &config.local.range_filter,
+                )?)
+            })
+            .map(|scans| {
+                consistency::entropy_at(
+                    &scans,
+                    |t| trajectory::pose_at(&scored, t),
+                    &EntropyConfig::default(),
+                )
+            });
+        match entropy {
+            Ok(e) => summary.map_entropy = e,
+            Err(e) => on_event(&Event::Warning {
+                message: format!("no map entropy: cannot read the log again: {e:#}"),
+            }),
+        }
+    }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let files: [(&str, Vec<u8>); 7] = [
         ("map.pgm", map.to_pgm()),

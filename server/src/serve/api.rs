@@ -183,6 +183,7 @@ fn session_json(app: &App, row: super::store::SessionRow) -> serde_json::Value {
                 "loop_closures": s["loop_closures"],
                 "realtime_factor": s["realtime_factor"],
                 "scan_latency_s": s["scan_latency"]["lag_s"],
+                "map_entropy": s["map_entropy"]["mean_entropy"],
             }),
             _ => serde_json::Value::Null,
         };
@@ -332,15 +333,7 @@ pub async fn rerun(
     }
     let dir = app.store.dir(&id);
     let config = session_config(&app, &id)?;
-    let (source, size) = if let Ok(file) = std::fs::File::open(dir.join("log")) {
-        let size = file.metadata().map(|m| m.len()).ok();
-        (Source::Bytes(Box::new(file)), size)
-    } else if let Ok(bytes) = std::fs::read(dir.join(INGEST_FILE)) {
-        // What a robot streamed, as far as it got.
-        let size = bytes.len() as u64;
-        let frames = super::frame_file::frames(&bytes).into_iter().map(Ok);
-        (Source::Frames(Box::new(frames)), Some(size))
-    } else {
+    let Some((source, size)) = Source::stored(&dir, false) else {
         return Err(ApiError::new(
             StatusCode::CONFLICT,
             "the session has no stored log",

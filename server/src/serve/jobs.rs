@@ -121,6 +121,40 @@ pub enum Source {
     Frames(Box<dyn Iterator<Item = std::io::Result<Vec<u8>>> + Send>),
 }
 
+impl Source {
+    /// The log a session stored in `dir`, with its size: the upload, else
+    /// what a robot streamed (as far as it got). `partial` also takes an
+    /// upload its handler has not yet renamed into place (the engine reads
+    /// each chunk only after it is written, so once the engine is done the
+    /// file holds all it read).
+    pub fn stored(dir: &std::path::Path, partial: bool) -> Option<(Self, Option<u64>)> {
+        let names: &[&str] = if partial {
+            // The rename may fall between two attempts.
+            &["log", "log.part", "log"]
+        } else {
+            &["log"]
+        };
+        for name in names {
+            if let Ok(file) = std::fs::File::open(dir.join(name)) {
+                let size = file.metadata().map(|m| m.len()).ok();
+                return Some((Self::Bytes(Box::new(file)), size));
+            }
+        }
+        let bytes = std::fs::read(dir.join(super::api::INGEST_FILE)).ok()?;
+        let size = bytes.len() as u64;
+        let frames = super::frame_file::frames(&bytes).into_iter().map(Ok);
+        Some((Self::Frames(Box::new(frames)), Some(size)))
+    }
+
+    /// A reader over the source, without progress or cancelling.
+    fn reader(self) -> anyhow::Result<Box<dyn LogReader>> {
+        Ok(match self {
+            Self::Bytes(inner) => logs::open(inner)?,
+            Self::Frames(frames) => Box::new(IngestReader::new(frames)),
+        })
+    }
+}
+
 /// Frames arriving over a channel, for [`Source::Frames`].
 pub fn frame_channel() -> (
     mpsc::Sender<std::io::Result<Vec<u8>>>,
@@ -388,8 +422,22 @@ impl Jobs {
                 _ => {}
             }
         };
-        let (result, summary) =
-            map_log(reader, config, &store.dir(id), Some(SNAPSHOT_EVERY), sink)?;
+        // The map entropy reads the stored log again once the run is done.
+        let dir = store.dir(id);
+        let reopen = || {
+            Source::stored(&dir, true)
+                .ok_or_else(|| anyhow::anyhow!("the session has no stored log"))?
+                .0
+                .reader()
+        };
+        let (result, summary) = map_log(
+            reader,
+            config,
+            &dir,
+            Some(SNAPSHOT_EVERY),
+            Some(&reopen),
+            sink,
+        )?;
         // What a viewer of the finished session is sent.
         let snapshot = {
             let mut live = job.live.lock().unwrap_or_else(|p| p.into_inner());
