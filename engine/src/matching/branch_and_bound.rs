@@ -387,76 +387,87 @@ pub fn search(
     })
 }
 
-/// Candidates to take greatest first.
-enum Ordered {
-    Heap(std::collections::BinaryHeap<Candidate>),
-    /// Ascending: taken from the back.
-    Sorted(Vec<Candidate>),
-}
-
-impl Ordered {
-    fn pop(&mut self) -> Option<Candidate> {
-        match self {
-            Self::Heap(heap) => heap.pop(),
-            Self::Sorted(sorted) => sorted.pop(),
-        }
-    }
-}
-
-/// Depth-first branch and bound; returns the best leaf scoring above `floor`.
+/// Depth-first branch and bound from the roots of level `depth`; returns
+/// the best leaf scoring above `floor`.
 fn branch(
     grids: &PrecomputedGrids,
     scans: &[(f64, ScanCells)],
-    candidates: Vec<Candidate>,
+    roots: Vec<Candidate>,
     depth: usize,
     bound: i32,
     floor: u32,
 ) -> Option<Candidate> {
     if depth == 0 {
-        return candidates.into_iter().max().filter(|c| c.score > floor);
+        return roots.into_iter().max().filter(|c| c.score > floor);
     }
-    // Highest score first; ties broken by angle and offset so that the
-    // result does not depend on the order of the input. The top level's
+    // Highest score first (ties broken by angle and offset, so that the
+    // result does not depend on the order of the input). The top level's
     // thousands of roots go into a heap: the search stops at the first
-    // under the floor (on aces about 1 in 5 is expanded); a candidate's
-    // few children are sorted.
-    let mut candidates = if candidates.len() > 16 {
-        Ordered::Heap(std::collections::BinaryHeap::from(candidates))
-    } else {
-        let mut sorted = candidates;
-        sorted.sort_unstable();
-        Ordered::Sorted(sorted)
-    };
+    // under the floor, and on aces about 1 in 5 is expanded.
+    let mut roots = std::collections::BinaryHeap::from(roots);
+    // One buffer of children per level below, reused by every expansion.
+    let mut children = vec![Vec::new(); depth];
     let mut best: Option<Candidate> = None;
     let mut floor = floor;
-    // The children tile the candidate's block with the next kept level's.
-    let (coarse, fine) = (grids.levels[depth].shift, grids.levels[depth - 1].shift);
-    let (step, per_axis) = (1i32 << fine, 1i32 << (coarse - fine));
-    while let Some(c) = candidates.pop() {
+    while let Some(c) = roots.pop() {
         if c.score <= floor {
             break;
         }
-        let scan = &scans[c.angle].1;
-        let quad = (per_axis == 2).then(|| grids.score_quad(depth - 1, scan, c.offset, step));
-        let mut children = Vec::with_capacity((per_axis * per_axis) as usize);
-        for i in 0..per_axis {
-            for j in 0..per_axis {
-                let offset = (c.offset.0 + i * step, c.offset.1 + j * step);
-                if offset.0 > bound || offset.1 > bound {
-                    continue;
-                }
-                let score = match quad {
-                    Some(q) => q[(i * 2 + j) as usize],
-                    None => grids.score(depth - 1, scan, offset),
-                };
-                children.push(Candidate {
-                    angle: c.angle,
-                    offset,
-                    score,
-                });
-            }
+        if let Some(found) = expand(grids, scans, &c, bound, floor, &mut children) {
+            floor = found.score;
+            best = Some(found);
         }
-        if let Some(found) = branch(grids, scans, children, depth - 1, bound, floor) {
+    }
+    best
+}
+
+/// The best leaf under candidate `c` scoring above `floor`; `c` is of the
+/// level `children.len()`, and `children[d]` holds the children being
+/// searched at level `d`.
+fn expand(
+    grids: &PrecomputedGrids,
+    scans: &[(f64, ScanCells)],
+    c: &Candidate,
+    bound: i32,
+    floor: u32,
+    children: &mut [Vec<Candidate>],
+) -> Option<Candidate> {
+    let depth = children.len();
+    let (mine, below) = children.split_last_mut()?;
+    // The children tile the candidate's block with the next kept level's.
+    let (coarse, fine) = (grids.levels[depth].shift, grids.levels[depth - 1].shift);
+    let (step, per_axis) = (1i32 << fine, 1i32 << (coarse - fine));
+    let scan = &scans[c.angle].1;
+    let quad = (per_axis == 2).then(|| grids.score_quad(depth - 1, scan, c.offset, step));
+    mine.clear();
+    for i in 0..per_axis {
+        for j in 0..per_axis {
+            let offset = (c.offset.0 + i * step, c.offset.1 + j * step);
+            if offset.0 > bound || offset.1 > bound {
+                continue;
+            }
+            let score = match quad {
+                Some(q) => q[(i * 2 + j) as usize],
+                None => grids.score(depth - 1, scan, offset),
+            };
+            mine.push(Candidate {
+                angle: c.angle,
+                offset,
+                score,
+            });
+        }
+    }
+    if depth == 1 {
+        return mine.iter().copied().max().filter(|c| c.score > floor);
+    }
+    mine.sort_unstable();
+    let mut best: Option<Candidate> = None;
+    let mut floor = floor;
+    for child in mine.iter().rev() {
+        if child.score <= floor {
+            break;
+        }
+        if let Some(found) = expand(grids, scans, child, bound, floor, below) {
             floor = found.score;
             best = Some(found);
         }
