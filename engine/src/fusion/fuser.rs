@@ -235,8 +235,15 @@ impl Fuser {
         if !self.history.is_on() {
             return self.apply(&input);
         }
-        // A clone starts without a history, so this copies only the state.
-        let before = input.is_odometry().then(|| self.clone());
+        // A clone starts without a history, so this copies only the state;
+        // none is taken for input that cannot update the filter (a
+        // scan-carried pose without a gyro is the prediction's control).
+        let may_update = match &input {
+            Input::Odometry(..) => true,
+            Input::OdometryPose(t, _) => self.gyro_at(*t).is_some(),
+            _ => false,
+        };
+        let before = may_update.then(|| self.clone());
         let d = self.apply(&input);
         let slipped = match self.filter().and_then(Ukf::slip_detector) {
             Some(s) if d.is_some() && input.is_odometry() && s.began() => s.slip_readings(),

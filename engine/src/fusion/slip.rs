@@ -35,11 +35,11 @@ pub struct SlipConfig {
     /// Longest odometry lag behind the gyro that is searched for, s; 0
     /// compares the two at the same time.
     pub max_lag_seconds: f64,
-    /// When a slip is detected, re-run the filter from before the window's
-    /// first reading with the whole window rejected (see
-    /// [`super::rewind`]): the readings that led up to the detection were
-    /// the slip's first ones, and accepted they bend the heading and the
-    /// gyro-bias estimate.
+    /// When a slip is detected, re-run the filter from before the slip's
+    /// first reading (the change point of the window's mean, see
+    /// [`SlipDetector::slip_readings`]) with the slip's readings rejected
+    /// ([`super::rewind`]): accepted, the readings that led up to the
+    /// detection bend the heading and the gyro-bias estimate.
     pub rewind: bool,
 }
 

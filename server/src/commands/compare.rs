@@ -156,11 +156,7 @@ pub fn run_variants(
     }
     // After the runs, so that the scans held here count in no run's peak RSS.
     // The scans the runs matched: the config's stream and range filter.
-    let scans = consistency::read_scans(
-        super::open_log(log)?,
-        base.input.clone(),
-        &base.local.range_filter,
-    )?;
+    let scans = super::run_scans(super::open_log(log)?, base)?;
     for (row, scored) in rows.iter_mut().zip(&trajectories) {
         row.map_entropy = consistency::entropy_at(
             &scans,

@@ -85,12 +85,8 @@ fn consistency(
     reference: Option<&eval::Trajectory>,
 ) -> anyhow::Result<Consistency> {
     let Scoring { log, run, entropy } = scoring;
-    let scans = consistency::read_scans(
-        super::open_log(log)?,
-        run.input.clone(),
-        &run.local.range_filter,
-    )
-    .with_context(|| format!("cannot read {}", log.display()))?;
+    let scans = super::run_scans(super::open_log(log)?, run)
+        .with_context(|| format!("cannot read {}", log.display()))?;
     // The first reference pose at or after `t − tolerance`, if within it.
     let at_reference = |t: i64| -> Option<Rigid2> {
         let r = reference?;

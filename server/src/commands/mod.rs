@@ -13,9 +13,19 @@ pub mod stream;
 use std::path::Path;
 
 use anyhow::Context;
+use mapwright_engine::eval::consistency::{self, StampedPoints};
 use mapwright_engine::eval::{relations, trajectory};
-use mapwright_engine::logs::{self, LogReader};
+use mapwright_engine::logs::{self, LogError, LogReader};
 use mapwright_engine::slam::SlamConfig;
+
+/// A log's scans as a run with `config` matched them (its scan stream and
+/// range filter), for the map entropy.
+pub fn run_scans(
+    reader: Box<dyn LogReader + '_>,
+    config: &SlamConfig,
+) -> Result<Vec<StampedPoints>, LogError> {
+    consistency::read_scans(reader, config.input.clone(), &config.local.range_filter)
+}
 
 /// Opens a log file (or standard input for `-`) with format detection.
 pub fn open_log(path: &Path) -> anyhow::Result<Box<dyn LogReader>> {

@@ -302,13 +302,7 @@ pub fn map_log(
     if let Some(rescan) = rescan {
         let scored = result.logged(&result.scan_trajectory);
         let entropy = rescan()
-            .and_then(|reader| {
-                Ok(consistency::read_scans(
-                    reader,
-                    config.input.clone(),
-                    &config.local.range_filter,
-                )?)
-            })
+            .and_then(|reader| Ok(super::run_scans(reader, config)?))
             .map(|scans| {
                 consistency::entropy_at(
                     &scans,

@@ -146,7 +146,28 @@ impl Source {
         Some((Self::Frames(Box::new(frames)), Some(size)))
     }
 
-    /// A reader over the source, without progress or cancelling.
+    /// The same source, counting what is consumed into `consumed` and
+    /// failing once `cancel` is set.
+    fn metered(self, cancel: Arc<AtomicBool>, consumed: Arc<AtomicU64>) -> Self {
+        match self {
+            Self::Bytes(inner) => Self::Bytes(Box::new(Metered {
+                inner,
+                cancel,
+                consumed,
+            })),
+            Self::Frames(frames) => Self::Frames(Box::new(frames.map(move |f| {
+                if cancel.load(Ordering::Relaxed) {
+                    return Err(std::io::Error::other("the session was cancelled"));
+                }
+                if let Ok(f) = &f {
+                    consumed.fetch_add(f.len() as u64, Ordering::Relaxed);
+                }
+                f
+            }))),
+        }
+    }
+
+    /// A reader over the source (format detected for bytes).
     fn reader(self) -> anyhow::Result<Box<dyn LogReader>> {
         Ok(match self {
             Self::Bytes(inner) => logs::open(inner)?,
@@ -353,26 +374,9 @@ impl Jobs {
         job: &Job,
     ) -> anyhow::Result<serde_json::Value> {
         let started = Instant::now();
-        let reader: Box<dyn LogReader + '_> = match source {
-            Source::Bytes(inner) => logs::open(Metered {
-                inner,
-                cancel: job.cancel.clone(),
-                consumed: job.consumed.clone(),
-            })?,
-            Source::Frames(frames) => Box::new(IngestReader::new(frames.map({
-                let cancel = job.cancel.clone();
-                let consumed = job.consumed.clone();
-                move |f| {
-                    if cancel.load(Ordering::Relaxed) {
-                        return Err(std::io::Error::other("the session was cancelled"));
-                    }
-                    if let Ok(f) = &f {
-                        consumed.fetch_add(f.len() as u64, Ordering::Relaxed);
-                    }
-                    f
-                }
-            }))),
-        };
+        let reader = source
+            .metered(job.cancel.clone(), job.consumed.clone())
+            .reader()?;
         let store = &self.store;
         let sink = |e: &Event| {
             {
