@@ -8,7 +8,7 @@
 //!
 //! | bytes | content |
 //! |---|---|
-//! | 0 | [`VERSION`] (4) |
+//! | 0 | [`VERSION`] (5) |
 //! | 1.. | a [`Frame`] in [postcard](https://docs.rs/postcard) encoding (serde; enum variants as a varint index in declaration order, integers as varints, floats little-endian, sequences length-prefixed) |
 //!
 //! A viewer gets a snapshot on connect — [`Frame::Session`], every submap as
@@ -37,7 +37,7 @@ use std::io::{Read, Write};
 use serde::{Deserialize, Serialize};
 
 /// The encoding version, the first byte of every frame.
-pub const VERSION: u8 = 4;
+pub const VERSION: u8 = 5;
 
 /// Largest decompressed tile, bytes (a 4096 × 4096 submap).
 pub const MAX_TILE_CELLS: usize = 4096 * 4096;
@@ -150,6 +150,9 @@ pub enum Frame {
         nis_bound: Option<f64>,
         /// The gate fired.
         gated: bool,
+        /// On the update that flagged a wheel slip, how many odometry
+        /// readings the filter took back and re-ran as rejected; else 0.
+        rewound: u32,
         /// diag Q (rates per second).
         q_diag: Vec<f64>,
         /// diag R.
@@ -197,6 +200,9 @@ pub enum Frame {
         scans: Vec<ScanRecord>,
         /// One entry per filter update.
         filter: Vec<FilterRecord>,
+        /// The filter updates that flagged a wheel slip (`rewound` > 0),
+        /// kept apart so that thinning `filter` never drops one.
+        slips: Vec<FilterRecord>,
     },
 }
 
@@ -236,6 +242,8 @@ pub struct FilterRecord {
     pub nis_bound: Option<f64>,
     /// The gate fired.
     pub gated: bool,
+    /// Odometry readings taken back as a slip's (see [`Frame::Filter`]).
+    pub rewound: u32,
     /// diag R, first term.
     pub r0: f64,
     /// diag Q, first velocity term (index 3).
@@ -254,6 +262,7 @@ impl FilterRecord {
             nis,
             nis_bound,
             gated,
+            rewound,
             q_diag,
             r_diag,
             ..
@@ -269,6 +278,7 @@ impl FilterRecord {
             nis: *nis,
             nis_bound: *nis_bound,
             gated: *gated,
+            rewound: *rewound,
             r0: term(r_diag, 0),
             q_v: term(q_diag, 3),
         })
@@ -565,6 +575,7 @@ mod tests {
                 nis: 1.5,
                 nis_bound: Some(5.99),
                 gated: false,
+                rewound: 6,
                 q_diag: vec![1.0; 6],
                 r_diag: vec![0.1, 0.2],
                 p_diag: vec![0.5; 6],
@@ -603,7 +614,19 @@ mod tests {
                     nis: 2.5,
                     nis_bound: None,
                     gated: true,
+                    rewound: 0,
                     r0: 0.01,
+                    q_v: 0.2,
+                }],
+                slips: vec![FilterRecord {
+                    time_ns: 14,
+                    odometry: true,
+                    innovation: [0.4, 0.3],
+                    nis: 30.0,
+                    nis_bound: Some(9.21),
+                    gated: true,
+                    rewound: 8,
+                    r0: 0.02,
                     q_v: 0.2,
                 }],
             },
@@ -625,7 +648,10 @@ mod tests {
         let records: Vec<FilterRecord> = frames.iter().filter_map(FilterRecord::of).collect();
         assert_eq!(records.len(), 1, "only a Filter frame has a record");
         let r = records[0];
-        assert_eq!((r.time_ns, r.odometry, r.gated), (9, true, false));
+        assert_eq!(
+            (r.time_ns, r.odometry, r.gated, r.rewound),
+            (9, true, false, 6)
+        );
         assert_eq!(
             (r.innovation, r.nis, r.nis_bound),
             ([0.1, -0.2], 1.5, Some(5.99))
@@ -639,6 +665,7 @@ mod tests {
             nis: 0.0,
             nis_bound: None,
             gated: false,
+            rewound: 0,
             q_diag: vec![],
             r_diag: vec![],
             p_diag: vec![],

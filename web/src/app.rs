@@ -3,7 +3,7 @@
 //! through a [`Backend`], so the UI runs natively in tests.
 
 use egui::{Color32, Rect};
-use egui_plot::{HLine, Legend, Line, Plot, PlotPoints, PlotUi, VLine};
+use egui_plot::{HLine, Legend, Line, LineStyle, Plot, PlotPoints, PlotUi, VLine};
 
 use crate::map_view::{Drawn, MapView};
 use crate::model::{LiveMap, SessionRow, sibling};
@@ -669,11 +669,28 @@ impl App {
             };
             titled_plot(
                 ui,
-                "AUKF normalised innovation squared per measurement, and its χ² bound",
+                "AUKF normalised innovation squared per measurement, its χ² bound, \
+                 and the wheel slips it flagged (dashed)",
                 "nis",
                 110.0,
                 cursor,
                 |p| {
+                    // One colour per run, so all of a run's slips share its
+                    // legend entry's.
+                    let colours = [
+                        Color32::from_rgb(230, 110, 30),
+                        Color32::from_rgb(160, 90, 210),
+                    ];
+                    for ((label, l), colour) in filtered.iter().zip(colours) {
+                        for (k, &t) in l.slips.iter().enumerate() {
+                            p.vline(
+                                VLine::new(format!("slip ({label})"), t)
+                                    .color(colour)
+                                    .style(LineStyle::dashed_dense())
+                                    .id(("slip", label.as_str(), k)),
+                            );
+                        }
+                    }
                     for (odometry, sensor) in sensors.into_iter().filter(|(o, _)| present(*o)) {
                         for (label, l) in &filtered {
                             let nis = filter_series(l, odometry, |f| f.nis);

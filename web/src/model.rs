@@ -152,6 +152,8 @@ pub struct LiveMap {
     pub scan: Vec<[f64; 2]>,
     /// The filter updates.
     pub filter: Thinned<FilterPoint>,
+    /// When the filter flagged a wheel slip, s (as the filter's times).
+    pub slips: Thinned<f64>,
     /// The matched scans.
     pub scans: Thinned<ScanPoint>,
     /// The last progress frame (nodes and loop closures are the map's).
@@ -262,6 +264,7 @@ impl LiveMap {
                 self.scan.clear();
                 self.scans.clear();
                 self.filter.clear();
+                self.slips.clear();
                 self.snapshot_done = false;
                 self.final_graph = false;
                 self.session = Some(info);
@@ -298,14 +301,24 @@ impl LiveMap {
             frame @ Frame::Filter { .. } => {
                 if let Some(r) = FilterRecord::of(&frame) {
                     self.push_filter(r);
+                    if r.rewound > 0 {
+                        self.push_slip(r);
+                    }
                 }
             }
-            Frame::History { scans, filter } => {
+            Frame::History {
+                scans,
+                filter,
+                slips,
+            } => {
                 for r in scans {
                     self.push_scan(r);
                 }
                 for r in filter {
                     self.push_filter(r);
+                }
+                for r in slips {
+                    self.push_slip(r);
                 }
             }
             Frame::Progress {
@@ -362,6 +375,11 @@ impl LiveMap {
             r0: r.r0,
             q_v: r.q_v,
         });
+    }
+
+    fn push_slip(&mut self, r: FilterRecord) {
+        let t = self.seconds(r.time_ns);
+        self.slips.push(t);
     }
 
     fn apply_tile(&mut self, mut tile: Tile) {
@@ -604,6 +622,7 @@ mod tests {
         map.apply(Frame::History {
             scans: records,
             filter: Vec::new(),
+            slips: Vec::new(),
         });
         let series = map.realtime_series(5.0);
         let at = |t: f64| {
@@ -711,8 +730,13 @@ mod tests {
             nis: 1.0,
             nis_bound: Some(5.99),
             gated: false,
+            rewound: 0,
             r0: 0.1,
             q_v: 0.2,
+        };
+        let slip = |i: i64| FilterRecord {
+            rewound: 8,
+            ..update(i)
         };
         let snapshot = |n: i64| {
             vec![
@@ -720,6 +744,7 @@ mod tests {
                 Frame::History {
                     scans: (0..n).map(record).collect(),
                     filter: (0..2 * n).map(update).collect(),
+                    slips: vec![slip(n)],
                 },
                 Frame::SnapshotEnd,
             ]
@@ -733,6 +758,8 @@ mod tests {
         assert_eq!(map.scans[2].t, 0.2);
         assert_eq!(map.scans[2].points, 102);
         assert!(map.filter[1].t == 0.05 && !map.filter[1].odometry);
+        // On the axis of the update with its stamp.
+        assert_eq!(&map.slips[..], &[map.filter[3].t]);
         // A fresh snapshot (a viewer moved past its backlog, a run's end)
         // replaces what came before instead of adding to it.
         for f in snapshot(5) {
@@ -740,6 +767,24 @@ mod tests {
         }
         assert_eq!((map.scans.len(), map.filter.len()), (5, 10));
         assert_eq!(map.scans[4].t, 0.4);
+        assert_eq!(&map.slips[..], &[map.filter[5].t]);
+        // A live update marks a slip only when it took readings back.
+        for rewound in [0, 4] {
+            map.apply(Frame::Filter {
+                time_ns: 2_000_000_000,
+                sensor: "odometry".into(),
+                innovation: vec![0.3, 0.2],
+                nis: 20.0,
+                nis_bound: Some(9.21),
+                gated: true,
+                rewound,
+                q_diag: vec![0.0; 6],
+                r_diag: vec![0.1, 0.1],
+                p_diag: vec![0.0; 6],
+            });
+        }
+        assert_eq!((map.filter.len(), map.slips.len()), (12, 2));
+        assert_eq!(map.slips[1], 1.0);
         // Diagnostics are not map changes (Session and SnapshotEnd are).
         assert_eq!(map.revision(), revision + 4);
     }

@@ -52,6 +52,9 @@ pub struct LiveMap {
     started: Option<Instant>,
     /// Every filter update's diagnostics (thinned), for snapshots.
     filter_history: Thinned<FilterRecord>,
+    /// The updates that flagged a wheel slip, apart: thinning the filter
+    /// history must not drop one.
+    slip_history: Thinned<FilterRecord>,
 }
 
 /// A submap grid as one byte per cell (see the protocol's cell encoding).
@@ -115,6 +118,7 @@ fn filter_frame(time_ns: i64, update: &UpdateDiagnostics) -> Frame {
         nis: update.nis,
         nis_bound: update.nis_bound,
         gated: update.gated,
+        rewound: u32::try_from(update.rewound).unwrap_or(u32::MAX),
         q_diag: update.q_diag.to_vec(),
         r_diag: update.r_diag.clone(),
         p_diag: update.p_diag.to_vec(),
@@ -233,6 +237,9 @@ impl LiveMap {
     fn record_filter(&mut self, frame: &Frame) {
         if let Some(r) = FilterRecord::of(frame) {
             self.filter_history.push(r);
+            if r.rewound > 0 {
+                self.slip_history.push(r);
+            }
         }
     }
 
@@ -360,14 +367,21 @@ impl LiveMap {
                 .map(|c| Item::frame(&Frame::LoopClosures(c.to_vec()))),
         );
         out.extend(self.scan_frame().map(|f| Item::frame(&f)));
-        let (scans, filter) = (&self.scan_history, &self.filter_history);
-        let frames = scans.len().max(filter.len()).div_ceil(HISTORY_PER_FRAME);
+        let (scans, filter, slips) = (&self.scan_history, &self.filter_history, &self.slip_history);
+        let frames = scans
+            .len()
+            .max(filter.len())
+            .max(slips.len())
+            .div_ceil(HISTORY_PER_FRAME);
         out.extend((0..frames).map(|i| {
-            let part =
-                |n: usize| (i * HISTORY_PER_FRAME).min(n)..((i + 1) * HISTORY_PER_FRAME).min(n);
+            fn part<T: Clone>(v: &[T], i: usize) -> Vec<T> {
+                let n = v.len();
+                v[(i * HISTORY_PER_FRAME).min(n)..((i + 1) * HISTORY_PER_FRAME).min(n)].to_vec()
+            }
             Item::frame(&Frame::History {
-                scans: scans.get(part(scans.len())).unwrap_or_default().to_vec(),
-                filter: filter.get(part(filter.len())).unwrap_or_default().to_vec(),
+                scans: part(scans, i),
+                filter: part(filter, i),
+                slips: part(slips, i),
             })
         }));
         out
@@ -540,5 +554,50 @@ mod tests {
         // A grid with nothing known goes whole.
         let empty = ProbabilityGrid::new(Point2::origin(), 0.1, 100, 50);
         assert_eq!(tile_window(&empty), ((0, 0), (100, 50)));
+    }
+
+    #[test]
+    fn a_snapshot_keeps_every_slip_that_thinning_drops_from_the_history() {
+        let mut live = LiveMap::default();
+        let n = 3 * mapwright_protocol::MAX_HISTORY;
+        // Odd updates are the first that thinning drops.
+        let slips = [1001, 12_345, n - 1];
+        for i in 0..n {
+            let update = UpdateDiagnostics {
+                sensor: "odometry",
+                innovation: vec![0.0, 0.0],
+                nis: 1.0,
+                nis_bound: Some(9.21),
+                gated: false,
+                rewound: if slips.contains(&i) { 8 } else { 0 },
+                q_diag: [0.0; 6],
+                r_diag: vec![0.1, 0.1],
+                p_diag: [0.0; 6],
+            };
+            live.apply(&Event::FilterUpdate {
+                time_ns: i as i64,
+                update,
+            });
+        }
+        let (mut filter, mut kept) = (Vec::new(), Vec::new());
+        for item in live.snapshot() {
+            if let Item::Frame(bytes) = item
+                && let Ok(Frame::History {
+                    filter: f,
+                    slips: s,
+                    ..
+                }) = mapwright_protocol::decode(&bytes)
+            {
+                filter.extend(f);
+                kept.extend(s.iter().map(|r| (r.time_ns as usize, r.rewound)));
+            }
+        }
+        assert!(filter.len() <= mapwright_protocol::MAX_HISTORY);
+        assert!(
+            filter
+                .iter()
+                .all(|r| r.rewound == 0 || slips.contains(&(r.time_ns as usize)))
+        );
+        assert_eq!(kept, slips.map(|i| (i, 8)));
     }
 }
