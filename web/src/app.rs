@@ -667,50 +667,49 @@ impl App {
                     .iter()
                     .any(|(_, l)| l.filter.iter().any(|f| f.odometry == odometry))
             };
-            titled_plot(
-                ui,
+            // Slips are told from the wheels' odometry updates.
+            let nis_title = if present(true) {
                 "AUKF normalised innovation squared per measurement, its χ² bound, \
-                 and the wheel slips it flagged (dashed)",
-                "nis",
-                110.0,
-                cursor,
-                |p| {
-                    // One colour per run, so all of a run's slips share its
-                    // legend entry's.
-                    let colours = [
-                        Color32::from_rgb(230, 110, 30),
-                        Color32::from_rgb(160, 90, 210),
-                    ];
-                    for ((label, l), colour) in filtered.iter().zip(colours) {
-                        for (k, &t) in l.slips.iter().enumerate() {
-                            p.vline(
-                                VLine::new(format!("slip ({label})"), t)
-                                    .color(colour)
-                                    .style(LineStyle::dashed_dense())
-                                    .id(("slip", label.as_str(), k)),
-                            );
-                        }
+                 and the wheel slips it flagged (dashed)"
+            } else {
+                "AUKF normalised innovation squared per measurement, and its χ² bound"
+            };
+            titled_plot(ui, nis_title, "nis", 110.0, cursor, |p| {
+                // One colour per run, so all of a run's slips share its
+                // legend entry's.
+                let colours = [
+                    Color32::from_rgb(230, 110, 30),
+                    Color32::from_rgb(160, 90, 210),
+                ];
+                for ((label, l), colour) in filtered.iter().zip(colours) {
+                    for (k, &t) in l.slips.iter().enumerate() {
+                        p.vline(
+                            VLine::new(format!("slip ({label})"), t)
+                                .color(colour)
+                                .style(LineStyle::dashed_dense())
+                                .id(("slip", label.as_str(), k)),
+                        );
                     }
-                    for (odometry, sensor) in sensors.into_iter().filter(|(o, _)| present(*o)) {
-                        for (label, l) in &filtered {
-                            let nis = filter_series(l, odometry, |f| f.nis);
-                            p.line(Line::new(
-                                format!("NIS {sensor} ({label})"),
-                                PlotPoints::from(nis),
-                            ));
-                        }
-                        let bound = filtered.iter().find_map(|(_, l)| {
-                            l.filter
-                                .iter()
-                                .find(|f| f.odometry == odometry)
-                                .and_then(|f| f.bound)
-                        });
-                        if let Some(b) = bound {
-                            p.hline(HLine::new(format!("χ² bound ({sensor})"), b));
-                        }
+                }
+                for (odometry, sensor) in sensors.into_iter().filter(|(o, _)| present(*o)) {
+                    for (label, l) in &filtered {
+                        let nis = filter_series(l, odometry, |f| f.nis);
+                        p.line(Line::new(
+                            format!("NIS {sensor} ({label})"),
+                            PlotPoints::from(nis),
+                        ));
                     }
-                },
-            );
+                    let bound = filtered.iter().find_map(|(_, l)| {
+                        l.filter
+                            .iter()
+                            .find(|f| f.odometry == odometry)
+                            .and_then(|f| f.bound)
+                    });
+                    if let Some(b) = bound {
+                        p.hline(HLine::new(format!("χ² bound ({sensor})"), b));
+                    }
+                }
+            });
             titled_plot(
                 ui,
                 "AUKF innovation: odometry speed (m/s) and yaw rate (rad/s), matched pose x and y (m)",
