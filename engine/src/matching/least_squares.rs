@@ -28,18 +28,29 @@ pub struct LeastSquaresConfig {
 }
 
 impl Default for LeastSquaresConfig {
-    /// Cartographer's, but for `translation_weight` 3 (its 10): in a
-    /// corridor the pull to the prior decides the position along it, and
-    /// the prior is the wheel odometry. With 10 the matched poses followed
-    /// the odometry step for step there, which aces' relations put ±5 cm
-    /// off over a few scans; 3 took aces to 0.038 m / 0.37° and mit-csail's ATE
-    /// from 0.29 to 0.10 m, intel unchanged (2 was better on aces but worse
-    /// on mit-csail, 1 worse everywhere).
+    /// Cartographer's, but for `translation_weight` 3 (its 10) and
+    /// `rotation_weight` 10 (its 40).
+    ///
+    /// In a corridor the pull to the prior decides the position along it,
+    /// and the prior is the wheel odometry. With 10 the matched poses
+    /// followed the odometry step for step there, which aces' relations put
+    /// ±5 cm off over a few scans; 3 took aces to 0.038 m / 0.37° and
+    /// mit-csail's ATE from 0.29 to 0.10 m, intel unchanged (2 was better
+    /// on aces but worse on mit-csail, 1 worse everywhere).
+    ///
+    /// The rotation is pulled to the real-time correlative search's
+    /// heading, a scan estimate on a grid of 5 cm and its angular step, not
+    /// a prior from the robot (pulled to the odometry's heading instead,
+    /// aces' rotation error was 0.89°). At 10 aces' rotation error is
+    /// lower at every translation weight from 2.8 to 3.2 (means 0.0380 m /
+    /// 0.334° against 0.0385 m / 0.357° at 40), intel's ATE 0.0691 m
+    /// against 0.0715 m, and each dataset's map crisper by the map entropy
+    /// (README: Baseline and improved).
     fn default() -> Self {
         Self {
             occupied_space_weight: 1.0,
             translation_weight: 3.0,
-            rotation_weight: 40.0,
+            rotation_weight: 10.0,
             max_iterations: 20,
         }
     }
