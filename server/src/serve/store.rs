@@ -275,3 +275,24 @@ pub fn valid_id(id: &str) -> bool {
             .bytes()
             .all(|b| b.is_ascii_hexdigit() && !b.is_ascii_uppercase())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_stored_summary_reads_back_its_figures_exactly() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(dir.path()).unwrap();
+        let id = store.create("s", "baseline", "").unwrap();
+        // A value whose nearest decimal the fast float parser misses by
+        // one ulp (the sample's map entropy once).
+        let x = -2.628_404_007_267_368_2_f64;
+        store
+            .set_summary(&id, &serde_json::json!({ "mean_entropy": x }))
+            .unwrap();
+        let row = store.get(&id).unwrap().unwrap();
+        let back = row.summary.unwrap()["mean_entropy"].as_f64().unwrap();
+        assert_eq!(back.to_bits(), x.to_bits());
+    }
+}
