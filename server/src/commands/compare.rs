@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use mapwright_engine::eval::consistency::{self, EntropyConfig, MapEntropy};
+use mapwright_engine::eval::consistency::MapEntropy;
 use mapwright_engine::eval::{self, RelationErrors, relations::Relation, trajectory};
 use mapwright_engine::slam::{Mode, MotionModelKind, PointFilterKind, SlamConfig};
 
@@ -158,11 +158,7 @@ pub fn run_variants(
     // The scans the runs matched: the config's stream and range filter.
     let scans = super::run_scans(super::open_log(log)?, base)?;
     for (row, scored) in rows.iter_mut().zip(&trajectories) {
-        row.map_entropy = consistency::entropy_at(
-            &scans,
-            |t| trajectory::pose_at(scored, t),
-            &EntropyConfig::default(),
-        );
+        row.map_entropy = super::run_entropy(&scans, scored);
     }
     Ok(rows)
 }

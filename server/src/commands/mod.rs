@@ -13,7 +13,8 @@ pub mod stream;
 use std::path::Path;
 
 use anyhow::Context;
-use mapwright_engine::eval::consistency::{self, StampedPoints};
+use mapwright_engine::eval::Trajectory;
+use mapwright_engine::eval::consistency::{self, EntropyConfig, MapEntropy, StampedPoints};
 use mapwright_engine::eval::{relations, trajectory};
 use mapwright_engine::logs::{self, LogError, LogReader};
 use mapwright_engine::slam::SlamConfig;
@@ -25,6 +26,16 @@ pub fn run_scans(
     config: &SlamConfig,
 ) -> Result<Vec<StampedPoints>, LogError> {
     consistency::read_scans(reader, config.input.clone(), &config.local.range_filter)
+}
+
+/// The map entropy of `scans` placed at a run's `trajectory` (its scan
+/// poses by their logged stamps), as `run`'s summary and `compare` give it.
+pub fn run_entropy(scans: &[StampedPoints], trajectory: &Trajectory) -> Option<MapEntropy> {
+    consistency::entropy_at(
+        scans,
+        |t| trajectory::pose_at(trajectory, t),
+        &EntropyConfig::default(),
+    )
 }
 
 /// Opens a log file (or standard input for `-`) with format detection.

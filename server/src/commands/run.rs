@@ -5,8 +5,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
-use mapwright_engine::eval::consistency::{self, EntropyConfig, MapEntropy};
-use mapwright_engine::eval::trajectory;
+use mapwright_engine::eval::consistency::MapEntropy;
 use mapwright_engine::logs::LogReader;
 use mapwright_engine::slam::latency::LatencyEstimate;
 use mapwright_engine::slam::{self, Event, Mode, MotionModelKind, PointFilterKind, SlamConfig};
@@ -303,13 +302,7 @@ pub fn map_log(
         let scored = result.logged(&result.scan_trajectory);
         let entropy = rescan()
             .and_then(|reader| Ok(super::run_scans(reader, config)?))
-            .map(|scans| {
-                consistency::entropy_at(
-                    &scans,
-                    |t| trajectory::pose_at(&scored, t),
-                    &EntropyConfig::default(),
-                )
-            });
+            .map(|scans| super::run_entropy(&scans, &scored));
         match entropy {
             Ok(e) => summary.map_entropy = e,
             Err(e) => on_event(&Event::Warning {
