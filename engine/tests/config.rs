@@ -22,3 +22,23 @@ fn assets_default_config_is_the_built_in_default() {
         .unwrap();
     assert_eq!(file, built_in, "the file lists every field, and no other");
 }
+
+#[test]
+fn out_of_range_fusion_values_are_rejected_by_name() {
+    for (line, field) in [
+        ("rebase_interval_s = -1.0", "rebase_interval_s"),
+        ("rebase_interval_s = inf", "rebase_interval_s"),
+        ("rebase_heading_std = 0.0", "rebase_heading_std"),
+        ("rebase_heading_std = nan", "rebase_heading_std"),
+        (
+            "process_std = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]",
+            "process_std",
+        ),
+    ] {
+        let text = format!("[fusion]\n{line}\n");
+        let err = SlamConfig::from_toml(&text).unwrap_err();
+        assert!(err.contains(field), "{line}: {err}");
+    }
+    let ok = SlamConfig::from_toml("[fusion]\nrebase_interval_s = 0.0\n").unwrap();
+    assert_eq!(ok.fusion.rebase_interval_s, 0.0);
+}

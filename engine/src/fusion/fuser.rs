@@ -97,6 +97,12 @@ pub struct Fuser {
     stall_origin: Option<Rigid2>,
     /// The filter's pose is relative to this one (see [`Ukf::rebase`]).
     anchor: Rigid2,
+    /// When the filter was last re-anchored (or first re-anchorable), ns.
+    rebased_ns: Option<i64>,
+    /// [`UkfConfig::rebase_interval_s`] in ns.
+    rebase_interval_ns: i64,
+    /// [`UkfConfig::rebase_heading_std`] squared.
+    rebase_heading_var: f64,
     /// Whether an odometry message has set the odometry noise.
     odometry_noise_set: bool,
     /// Set by the first absolute pose: from then on the filter's pose is
@@ -135,6 +141,9 @@ impl Fuser {
             odom: None,
             control_odom: None,
             anchor: Rigid2::identity(),
+            rebased_ns: None,
+            rebase_interval_ns: (config.rebase_interval_s * 1e9) as i64,
+            rebase_heading_var: config.rebase_heading_std.powi(2),
             odometry_noise_set: false,
             scan_odometry: None,
             stall_origin: None,
@@ -466,11 +475,17 @@ impl Fuser {
     }
 
     /// Dead reckoning (no absolute pose yet) moves the filter's origin to
-    /// its pose after every odometry message; see [`Ukf::rebase`].
+    /// its pose after an odometry message once the configured interval has
+    /// passed or the heading has become too uncertain; see [`Ukf::rebase`].
     fn rebase_unless_absolute(&mut self) {
+        let now = self.time_ns.unwrap_or_default();
+        let since = *self.rebased_ns.get_or_insert(now);
         if !self.absolute
             && let Estimator::Filter(f) = &mut self.estimator
+            && (now - since >= self.rebase_interval_ns
+                || f.covariance()[(2, 2)] >= self.rebase_heading_var)
         {
+            self.rebased_ns = Some(now);
             let (x, y, theta) = f.rebase();
             self.anchor *= rigid(x, y, theta);
         }
@@ -559,6 +574,51 @@ mod tests {
             let p = f.pose();
             assert!(p.x.hypot(p.y) < 0.1, "{kind:?} {p:?}");
         }
+    }
+}
+
+#[cfg(test)]
+mod rebase {
+    use super::*;
+
+    /// Drives straight at 1 m/s for `seconds` with a gyro that reads
+    /// 0.02 rad/s too much (wheels: no turn); the heading's final error.
+    fn heading_error_with_a_gyro_bias(rebase_interval_s: f64, seconds: i64) -> f64 {
+        let config = UkfConfig {
+            rebase_interval_s,
+            ..UkfConfig::default()
+        };
+        let mut f = Fuser::new(FilterKind::Ukf, &config);
+        for i in 0..=seconds * 100 {
+            let t = i * 10_000_000;
+            f.add_yaw_rate(t, 0.02);
+            if i % 4 == 0 {
+                let pose = Pose2 {
+                    x: t as f64 * 1e-9,
+                    y: 0.0,
+                    theta: 0.0,
+                };
+                f.add_odometry_pose(t, pose);
+            }
+        }
+        f.pose().theta.abs()
+    }
+
+    #[test]
+    fn a_later_bias_estimate_corrects_the_heading_until_the_next_rebase() {
+        // While the bias is being learned the heading drifts; kept
+        // correlated with the bias, it is pulled back as the bias settles.
+        let every_message = heading_error_with_a_gyro_bias(0.0, 20);
+        let correlated = heading_error_with_a_gyro_bias(30.0, 20);
+        assert!(
+            correlated < 0.5 * every_message,
+            "heading error {correlated} rad vs {every_message} rad re-anchored every message"
+        );
+        // (0.019 vs 0.060 rad.) Past a re-anchoring the first piece's
+        // heading is frozen: 20 s on (one re-anchoring at 30 s), the error
+        // is no smaller.
+        let later = heading_error_with_a_gyro_bias(30.0, 40);
+        assert!(later >= 0.9 * correlated, "{later} vs {correlated}");
     }
 }
 

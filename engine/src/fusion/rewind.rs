@@ -191,12 +191,16 @@ mod tests {
         assert!(none.is_empty());
         assert_eq!(rewound, [5]);
         // Truth: (20, 0), heading 0. Without the rewind the five readings
-        // up to the detection turned the heading by 2 mrad and added 3 cm.
+        // up to the detection turned the heading by 2 mrad and added
+        // 1.5 cm; with it the run ends where the same drive without a slip
+        // does (a dead-reckoned UKF falls short of the truth by a little,
+        // see `Ukf::rebase`).
+        let (clean, _) = drive(true, false);
         assert!(off.theta.abs() > 1e-3, "{off:?}");
         assert!(on.theta.abs() < 1e-6 && on.y.abs() < 1e-4, "{on:?}");
         assert!(
-            (on.x - 20.0).abs() < 0.1 * (off.x - 20.0).abs(),
-            "{on:?} {off:?}"
+            (on.x - clean.x).abs() < 0.1 * (off.x - clean.x).abs(),
+            "{on:?} {off:?} {clean:?}"
         );
     }
 

@@ -63,6 +63,22 @@ pub struct UkfConfig {
     pub pose_std: [f64; 3],
     /// Initial uncertainty of `[x, y, θ, v, ω, b_g]`, std.
     pub initial_std: [f64; N],
+    /// While no absolute pose is fused (dead reckoning), the pose states
+    /// are re-anchored ([`Ukf::rebase`]) at the first odometry message
+    /// this long after the last re-anchoring, s; 0 re-anchors after every
+    /// odometry message. In between, the pose stays correlated with the
+    /// gyro bias, so a better bias estimate also corrects the heading and
+    /// position integrated with the worse one. Every 30 s beat every
+    /// message in all four simulator scenarios and on the Husky bag
+    /// (anything in 15–60 s did, there).
+    pub rebase_interval_s: f64,
+    /// Dead reckoning also re-anchors, sooner than `rebase_interval_s`, at
+    /// the first odometry message where the heading's std has reached
+    /// this, rad: an unscented step then falls short by at
+    /// most 1 − exp(−σ²_θ / 2) = 0.5 %. The simulator's heading never gets
+    /// there within 30 s; a gyro whose bias the wheels hardly observe
+    /// does.
+    pub rebase_heading_std: f64,
     /// The adaptive terms, used by the AUKF ([`Ukf::adaptive`]).
     pub adaptive: AdaptiveConfig,
 }
@@ -81,6 +97,8 @@ impl Default for UkfConfig {
             // should follow it rather than smooth it.
             pose_std: [0.002, 0.002, 0.001],
             initial_std: [1e-3, 1e-3, 1e-3, 1.0, 0.5, 0.01],
+            rebase_interval_s: 30.0,
+            rebase_heading_std: 0.1,
             adaptive: AdaptiveConfig::default(),
         }
     }
@@ -143,6 +161,14 @@ impl UkfConfig {
         positive("odometry_std", &self.odometry_std)?;
         positive("pose_std", &self.pose_std)?;
         positive("initial_std", &self.initial_std)?;
+        // Finite, so that its nanoseconds fit an i64; a day is "never".
+        if !(0.0..=86_400.0).contains(&self.rebase_interval_s) {
+            return Err(format!(
+                "rebase_interval_s must be in [0, 86400], got {}",
+                self.rebase_interval_s
+            ));
+        }
+        positive("rebase_heading_std", &[self.rebase_heading_std])?;
         let s = &self.sigma;
         if !(s.alpha > 0.0 && s.alpha <= 1.0 && s.beta >= 0.0 && s.kappa >= 0.0) {
             return Err(format!(
@@ -363,7 +389,10 @@ impl Ukf {
     /// Without absolute measurements the heading variance grows without
     /// bound, and the unscented mean of x + v·dt·cos θ then shrinks by
     /// exp(−σ²_θ / 2): the estimate covers less ground than the robot. Dead
-    /// reckoning in short re-anchored pieces keeps σ_θ small.
+    /// reckoning in re-anchored pieces keeps σ_θ small; the price is that
+    /// a later bias estimate no longer corrects a finished piece, hence
+    /// pieces of [`UkfConfig::rebase_interval_s`] rather than one per
+    /// odometry message.
     pub fn rebase(&mut self) -> (f64, f64, f64) {
         let pose = (self.x[0], self.x[1], self.x[2]);
         let initial = squares(&self.config.initial_std);
