@@ -3,6 +3,7 @@
 mod allocator;
 mod commands;
 mod serve;
+mod sigpipe;
 
 use std::process::ExitCode;
 
@@ -50,6 +51,9 @@ fn main() -> ExitCode {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
+    if !matches!(cli.command, Command::Serve(_)) {
+        sigpipe::end_quietly_on_a_closed_pipe();
+    }
     let result = match cli.command {
         Command::Info(args) => commands::info::run(args),
         Command::Convert(args) => commands::convert::run(args),
