@@ -112,10 +112,11 @@ pub struct AdaptiveConfig {
     /// 0 turns its estimation off.
     pub forgetting: f64,
     /// Forgetting factor of the process noise Φ, in [0, 1); 0 turns its
-    /// estimation off. In the simulator it learns the gyro bias's drift
-    /// (about 90× the configured density, where the `bias` scenario's
-    /// truth is 100×) and beats the plain filter in every scenario, the
-    /// Gaussian one included; anywhere in 0.01–0.1 gives much the same.
+    /// estimation off. In the simulator it loosens the gyro bias's drift
+    /// (to about 75× the configured variance, where the `bias` scenario's
+    /// truth is 100×; as much in the Gaussian scenario) and beats the
+    /// plain filter in every scenario, the Gaussian one included; 0.01
+    /// and 0.1 give the same within 4 %.
     pub process_forgetting: f64,
     /// Probability of the χ² gate on each odometry component's NIS; `None`
     /// turns gating off. At 0.99 a consistent filter gates one component in
