@@ -77,7 +77,13 @@ pub struct WeightedVoxelConfig {
 impl Default for WeightedVoxelConfig {
     fn default() -> Self {
         Self {
-            voxel_size: 0.05,
+            // 10 cm, twice the ray-casting grid's cell: a centroid then
+            // averages the one to three returns a near wall puts in it
+            // instead of resampling dropping two in seven of them. On aces
+            // the improved mode's rotation error was 0.374° at 5 cm and
+            // 0.360 / 0.337 / 0.342 / 0.345 / 0.347° at 7.5 / 9 / 10 /
+            // 12.5 / 15 cm (the baseline's 0.336°); see the README.
+            voxel_size: 0.1,
             // 30 % below what the adaptive filter keeps on the Freiburg
             // logs (≈ 170 per scan), with the floor well above what a
             // match needs.
@@ -235,7 +241,12 @@ fn redundancy(probability: Option<f32>, floor: f64) -> f64 {
 /// use nalgebra::Point2;
 /// // A 10 m wall sampled every 1 cm: 200 voxels of 5 cm.
 /// let wall: Vec<_> = (0..1000).map(|i| Point2::new(2.0, -5.0 + 0.01 * i as f64)).collect();
-/// let cfg = WeightedVoxelConfig { target_points: 50, min_points: 20, ..Default::default() };
+/// let cfg = WeightedVoxelConfig {
+///     voxel_size: 0.05,
+///     target_points: 50,
+///     min_points: 20,
+///     ..Default::default()
+/// };
 /// let (kept, _) = weighted_voxel_filter(&wall, None, &Rigid2::identity(), &cfg);
 /// assert_eq!(kept.voxels, 200);
 /// assert!(kept.points.len() <= 50 && kept.points.len() >= 20);
@@ -486,8 +497,12 @@ mod tests {
     use super::*;
     use crate::geometry::rigid;
 
+    /// The default but for 5 cm voxels, on which the scans below are laid out.
     fn cfg() -> WeightedVoxelConfig {
-        WeightedVoxelConfig::default()
+        WeightedVoxelConfig {
+            voxel_size: 0.05,
+            ..WeightedVoxelConfig::default()
+        }
     }
 
     /// Cut to `target_points` (floor `min_points`), every voxel fully
