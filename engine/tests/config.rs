@@ -42,3 +42,21 @@ fn out_of_range_fusion_values_are_rejected_by_name() {
     let ok = SlamConfig::from_toml("[fusion]\nrebase_interval_s = 0.0\n").unwrap();
     assert_eq!(ok.fusion.rebase_interval_s, 0.0);
 }
+
+#[test]
+fn negative_or_non_finite_graph_weights_are_rejected_by_name() {
+    for line in [
+        "motion_covariance_weight = -1.0",
+        "odometry_rotation_weight = nan",
+        "matcher_translation_weight = inf",
+    ] {
+        let field = line.split(' ').next().unwrap_or_default();
+        let err = SlamConfig::from_toml(&format!("[pose_graph]\n{line}\n")).unwrap_err();
+        assert!(
+            err.contains(&format!("pose_graph.{field}")),
+            "{line}: {err}"
+        );
+    }
+    let ok = SlamConfig::from_toml("[pose_graph]\nmotion_covariance_weight = 1.0\n").unwrap();
+    assert_eq!(ok.pose_graph.motion_covariance_weight, 1.0);
+}

@@ -5,8 +5,9 @@
 //! - intra-submap: a node in each submap it was inserted into, from local SLAM;
 //! - loop closure: a node matched into an older finished submap (Huber loss);
 //! - consecutive nodes: their local-SLAM relative pose, and the odometry
-//!   increment when the log has odometry, weighted by the motion model's
-//!   covariance when it reports one.
+//!   increment when the log has odometry, weighted by the fixed odometry
+//!   weights, or by the motion model's covariance when it reports one
+//!   (times `motion_covariance_weight`; by default both leave it out).
 
 use std::collections::BTreeSet;
 use std::sync::Arc;
@@ -47,6 +48,15 @@ pub struct PoseGraphConfig {
     pub odometry_translation_weight: f64,
     /// See `odometry_translation_weight`.
     pub odometry_rotation_weight: f64,
+    /// Scale of the motion model's information (inverse covariance) on the
+    /// odometry constraint when it reports one (the UKF and AUKF): 1 weighs
+    /// the filter's predicted motion by its covariance as is, 0 (the
+    /// default, like the fixed weights above) leaves it out. On the
+    /// Freiburg logs at 1 the AUKF's intel ATE was 0.0717 m against 0.0689
+    /// m at 0 (the extrapolator's 0.0691 m), the improved mode's 0.0725
+    /// against 0.0707 m; aces' and mit-csail's did not move (AUKF 0.0374 m
+    /// / 0.329° and 0.0374 m / 0.330°; 0.1495 and 0.1504 m).
+    pub motion_covariance_weight: f64,
     /// Huber scale of loop-closure constraints.
     pub huber_scale: f64,
     /// The periodic optimisation.
@@ -66,6 +76,7 @@ impl Default for PoseGraphConfig {
             local_slam_pose_rotation_weight: 1e5,
             odometry_translation_weight: 0.0,
             odometry_rotation_weight: 0.0,
+            motion_covariance_weight: 0.0,
             huber_scale: 1e1,
             optimizer: OptimizerConfig {
                 max_iterations: 50,
@@ -280,9 +291,10 @@ impl PoseGraph {
                 ),
                 score: 0.0,
             });
-            let information = input
-                .motion_information
-                .unwrap_or_else(|| diag(w.odometry_translation_weight, w.odometry_rotation_weight));
+            let information = input.motion_information.map_or_else(
+                || diag(w.odometry_translation_weight, w.odometry_rotation_weight),
+                |i| i * w.motion_covariance_weight,
+            );
             if let Some(odom) = input.odometry_from_previous
                 && information != Matrix3::zeros()
             {
@@ -547,6 +559,31 @@ mod tests {
             })
             .collect();
         (submap, nodes)
+    }
+
+    #[test]
+    fn the_motion_models_information_is_scaled_onto_the_odometry_constraint() {
+        let information = Matrix3::from_diagonal(&Vector3::new(4e3, 2e3, 9e3));
+        let odometry = |weight: f64| {
+            let mut graph = PoseGraph::new(PoseGraphConfig {
+                motion_covariance_weight: weight,
+                ..Default::default()
+            });
+            for (i, mut node) in room_inputs().1.into_iter().take(3).enumerate() {
+                node.odometry_from_previous = (i > 0).then(|| rigid(0.02, -0.01, 0.004));
+                node.motion_information = Some(information);
+                graph.add_node(node);
+            }
+            graph
+                .constraints()
+                .iter()
+                .filter(|c| c.kind == ConstraintKind::Odometry)
+                .map(|c| c.information)
+                .collect::<Vec<_>>()
+        };
+        assert!(odometry(0.0).is_empty());
+        assert_eq!(odometry(1.0), vec![information; 2]);
+        assert_eq!(odometry(0.5), vec![information * 0.5; 2]);
     }
 
     #[test]
