@@ -77,7 +77,7 @@ pub struct WeightedVoxelConfig {
 impl Default for WeightedVoxelConfig {
     fn default() -> Self {
         Self {
-            // 10 cm, twice the ray-casting grid's cell: a centroid then
+            // 10 cm, twice the submap grid's cell: a centroid then
             // averages the one to three returns a near wall puts in it
             // instead of resampling dropping two in seven of them. On aces
             // the improved mode's rotation error was 0.374° at 5 cm and
