@@ -90,6 +90,40 @@ impl Default for PoseGraphConfig {
     }
 }
 
+impl PoseGraphConfig {
+    /// Rejects constraint weights the optimiser cannot use (negative or
+    /// not finite), naming the field.
+    pub fn validate(&self) -> Result<(), String> {
+        let weights = [
+            (
+                "matcher_translation_weight",
+                self.matcher_translation_weight,
+            ),
+            ("matcher_rotation_weight", self.matcher_rotation_weight),
+            (
+                "local_slam_pose_translation_weight",
+                self.local_slam_pose_translation_weight,
+            ),
+            (
+                "local_slam_pose_rotation_weight",
+                self.local_slam_pose_rotation_weight,
+            ),
+            (
+                "odometry_translation_weight",
+                self.odometry_translation_weight,
+            ),
+            ("odometry_rotation_weight", self.odometry_rotation_weight),
+            ("motion_covariance_weight", self.motion_covariance_weight),
+        ];
+        for (name, v) in weights {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{name} must be a number >= 0, is {v}"));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// A node as local SLAM hands it over.
 #[derive(Debug, Clone)]
 pub struct NodeInput {

@@ -269,26 +269,7 @@ impl SlamConfig {
             );
         }
         let g = &self.pose_graph;
-        let weights = [
-            ("matcher_translation_weight", g.matcher_translation_weight),
-            ("matcher_rotation_weight", g.matcher_rotation_weight),
-            (
-                "local_slam_pose_translation_weight",
-                g.local_slam_pose_translation_weight,
-            ),
-            (
-                "local_slam_pose_rotation_weight",
-                g.local_slam_pose_rotation_weight,
-            ),
-            ("odometry_translation_weight", g.odometry_translation_weight),
-            ("odometry_rotation_weight", g.odometry_rotation_weight),
-            ("motion_covariance_weight", g.motion_covariance_weight),
-        ];
-        for (name, v) in weights {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("pose_graph.{name} must be a number >= 0, is {v}"));
-            }
-        }
+        g.validate().map_err(|e| format!("pose_graph.{e}"))?;
         let fast = &g.constraint_builder.fast_correlative;
         if !(1..=12).contains(&fast.branch_and_bound_depth) {
             return Err(format!(
