@@ -38,7 +38,7 @@ impl Default for EntropyConfig {
         Self {
             // Razlaws et al.'s radius: it spans a wall's thickness and the
             // few centimetres a misplaced scan adds (0.1 m judged only the
-            // scan matcher's local fit on mit-csail; see the README).
+            // scan matcher's local fit on mit-csail; see docs/EXPERIMENTS.md).
             radius: 0.3,
             min_neighbours: 5,
             max_scored: 20_000,

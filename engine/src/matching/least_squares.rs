@@ -45,7 +45,7 @@ impl Default for LeastSquaresConfig {
     /// lower at every translation weight from 2.8 to 3.2 (means 0.0380 m /
     /// 0.334° against 0.0385 m / 0.357° at 40), intel's ATE 0.0691 m
     /// against 0.0715 m, and each dataset's map crisper by the map entropy
-    /// (README: Baseline and improved).
+    /// (docs/EXPERIMENTS.md: the local matcher's weights).
     fn default() -> Self {
         Self {
             occupied_space_weight: 1.0,

@@ -82,7 +82,7 @@ impl Default for WeightedVoxelConfig {
             // instead of resampling dropping two in seven of them. On aces
             // the improved mode's rotation error was 0.374° at 5 cm and
             // 0.360 / 0.337 / 0.342 / 0.345 / 0.347° at 7.5 / 9 / 10 /
-            // 12.5 / 15 cm (the baseline's 0.336°); see the README.
+            // 12.5 / 15 cm (the baseline's 0.336°); see docs/EXPERIMENTS.md.
             voxel_size: 0.1,
             // 30 % below what the adaptive filter keeps on the Freiburg
             // logs (≈ 170 per scan), with the floor well above what a
