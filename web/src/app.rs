@@ -104,6 +104,27 @@ fn filter_series(
         .collect()
 }
 
+/// How a diagnostics plot's y axis maps its values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum YAxis {
+    Linear,
+    /// Values plotted as log₁₀ and labelled in powers of ten: noise
+    /// variances of one run span several decades (a matched pose's 4·10⁻⁶
+    /// m² beside a speed's 10⁻² (m/s)²), which a linear axis draws as lines
+    /// on zero.
+    Decades,
+}
+
+/// `[t, value]` points for a [`YAxis::Decades`] plot; values ≤ 0 (no
+/// logarithm) are left out.
+fn decades(points: Vec<[f64; 2]>) -> Vec<[f64; 2]> {
+    points
+        .into_iter()
+        .filter(|p| p[1] > 0.0)
+        .map(|[t, v]| [t, v.log10()])
+        .collect()
+}
+
 /// A diagnostics plot under its title, with a legend and, when the timeline
 /// is scrubbed back, a line at its time (`cursor`, on the plots' axis).
 fn titled_plot(
@@ -114,9 +135,57 @@ fn titled_plot(
     cursor: Option<f64>,
     body: impl FnOnce(&mut PlotUi<'_>),
 ) {
+    titled_plot_on(ui, title, id, height, YAxis::Linear, cursor, body);
+}
+
+/// [`titled_plot`] on a chosen y axis.
+fn titled_plot_on(
+    ui: &mut egui::Ui,
+    title: &str,
+    id: &str,
+    height: f32,
+    y_axis: YAxis,
+    cursor: Option<f64>,
+    body: impl FnOnce(&mut PlotUi<'_>),
+) {
     ui.label(title);
-    Plot::new(id)
-        .height(height)
+    let mut plot = Plot::new(id).height(height);
+    if y_axis == YAxis::Decades {
+        plot = plot
+            // A line per decade, or per 2, 5, … decades where they would
+            // crowd; egui paints no label closer than ~20 points to the
+            // next, and the grid's base step stands for ~8.
+            .y_grid_spacer(|input| {
+                let step = [1.0, 2.0, 5.0, 10.0, 20.0, 50.0]
+                    .into_iter()
+                    .find(|s| *s >= 3.0 * input.base_step_size)
+                    .unwrap_or(100.0);
+                let (lo, hi) = input.bounds;
+                ((lo / step).ceil() as i64..=(hi / step).floor() as i64)
+                    .map(|k| egui_plot::GridMark {
+                        value: k as f64 * step,
+                        step_size: step,
+                    })
+                    .collect()
+            })
+            .y_axis_formatter(|mark, _| format!("1e{}", mark.value.round()))
+            .label_formatter(|hover| {
+                let (name, at) = match hover {
+                    egui_plot::HoverPosition::NearDataPoint {
+                        plot_name,
+                        position,
+                        ..
+                    } => (*plot_name, position),
+                    egui_plot::HoverPosition::Elsewhere { position } => ("", position),
+                };
+                Some(format!(
+                    "{name}\nt = {:.1} s\n{:.3e}",
+                    at.x,
+                    10f64.powf(at.y)
+                ))
+            });
+    }
+    plot
         // Small and see-through: these plots are short, and an opaque
         // legend hid a third of each.
         .legend(
@@ -736,16 +805,17 @@ impl App {
                     }
                 },
             );
-            titled_plot(
+            titled_plot_on(
                 ui,
-                "Adapted noise: R (first term, per measurement) and Q (v)",
+                "Adapted noise, log scale: R (first term, per measurement) and Q (v)",
                 "noise",
                 90.0,
+                YAxis::Decades,
                 cursor,
                 |p| {
                     for (label, l) in &filtered {
                         for (odometry, sensor) in sensors {
-                            let r = filter_series(l, odometry, |f| f.r0);
+                            let r = decades(filter_series(l, odometry, |f| f.r0));
                             if !r.is_empty() {
                                 p.line(Line::new(
                                     format!("R {sensor} ({label})"),
@@ -753,7 +823,7 @@ impl App {
                                 ));
                             }
                         }
-                        let q: Vec<[f64; 2]> = l.filter.iter().map(|f| [f.t, f.q_v]).collect();
+                        let q = decades(l.filter.iter().map(|f| [f.t, f.q_v]).collect());
                         p.line(Line::new(format!("Q v ({label})"), PlotPoints::from(q)));
                     }
                 },
@@ -857,5 +927,19 @@ impl App {
             self.overlay_auto = false;
             self.set_overlay(choice);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::decades;
+
+    #[test]
+    fn decades_plots_log10_and_drops_what_has_no_logarithm() {
+        let plotted = decades(vec![[0.0, 4e-6], [1.0, 0.0], [2.0, -1.0], [3.0, 100.0]]);
+        assert_eq!(plotted.len(), 2);
+        assert_eq!(plotted[0][0], 0.0);
+        assert!((plotted[0][1] - 4e-6f64.log10()).abs() < 1e-12);
+        assert_eq!(plotted[1], [3.0, 2.0]);
     }
 }
