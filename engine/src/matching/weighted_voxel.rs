@@ -8,9 +8,10 @@
 //!    hit it: the point adds little), high where the cell is unknown, free
 //!    or uncertain; times a *support* term, low for an isolated return
 //!    (likely noise): one alone in its voxel whose neighbours in beam order
-//!    are further than two voxels or two beam spacings at its range. The
-//!    redundancy term is off by default (`redundancy_floor` 1): on the
-//!    Freiburg logs it cost accuracy everywhere (see the default).
+//!    are further than two voxels or two beam spacings at its range. Both
+//!    terms are off by default (`redundancy_floor` 1, `support_points` 1):
+//!    on the Freiburg logs each cost accuracy (see the defaults), so the
+//!    points are cut by the voxels and the screening alone.
 //! 4. Screen (24–25): drop centroids whose weight is below a fraction of the
 //!    mean, then resample by weight down to a target count, never below a
 //!    floor that keeps the scan matchable.
@@ -68,7 +69,9 @@ pub struct WeightedVoxelConfig {
     pub redundancy_floor: f64,
     /// Points in a voxel plus neighbouring centroids in beam order within
     /// reach (two voxels or two beam spacings at its range) for full
-    /// support; fewer scale the weight down proportionally.
+    /// support; fewer scale the weight down proportionally. 1 (the
+    /// default: see [`WeightedVoxelConfig::default`]) supports every voxel
+    /// fully.
     pub support_points: usize,
     /// How the screened centroids are cut to `target_points`.
     pub resampling: Resampling,
@@ -98,7 +101,16 @@ impl Default for WeightedVoxelConfig {
             // m / 0.371°); intel's ATE 0.0732 m at 0.3, 0.0690 m at 1;
             // mit-csail's 0.245 m and 0.099 m.
             redundancy_floor: 1.0,
-            support_points: 2,
+            // The support term, off. An isolated return on these logs is
+            // mostly a far one (on aces a fifth of the 10 cm centroids are
+            // isolated, 70 % of those beyond 5 m against 32 % of all), and
+            // far returns fix the heading. Over 11 of the matcher's translation weights
+            // (2.75–3.25), aces' improved mode averaged 0.0377 m / 0.348°
+            // at 2 (an isolated voxel at half weight) and 0.0380 m /
+            // 0.336° at 1, the baseline 0.0380 m / 0.338°; mit-csail's ATE
+            // 0.191 and 0.167 m, the baseline's 0.161 m; intel's (2.9–3.1)
+            // 0.0752 and 0.0748 m, the baseline's 0.0722 m.
+            support_points: 1,
             resampling: Resampling::Systematic,
         }
     }
@@ -497,10 +509,12 @@ mod tests {
     use super::*;
     use crate::geometry::rigid;
 
-    /// The default but for 5 cm voxels, on which the scans below are laid out.
+    /// The default but for 5 cm voxels, on which the scans below are laid
+    /// out, and the support term on (an isolated voxel at half weight).
     fn cfg() -> WeightedVoxelConfig {
         WeightedVoxelConfig {
             voxel_size: 0.05,
+            support_points: 2,
             ..WeightedVoxelConfig::default()
         }
     }
