@@ -156,11 +156,16 @@ fn titled_plot_on(
             // crowd; egui paints no label closer than ~20 points to the
             // next, and the grid's base step stands for ~8.
             .y_grid_spacer(|input| {
+                let (lo, hi) = input.bounds;
+                if !(lo.is_finite() && hi.is_finite()) {
+                    return Vec::new();
+                }
+                // At most ~50 lines however far the view is zoomed out.
                 let step = [1.0, 2.0, 5.0, 10.0, 20.0, 50.0]
                     .into_iter()
                     .find(|s| *s >= 3.0 * input.base_step_size)
-                    .unwrap_or(100.0);
-                let (lo, hi) = input.bounds;
+                    .unwrap_or(100.0)
+                    .max(((hi - lo) / 50.0).ceil());
                 ((lo / step).ceil() as i64..=(hi / step).floor() as i64)
                     .map(|k| egui_plot::GridMark {
                         value: k as f64 * step,
