@@ -569,7 +569,8 @@ impl App {
                         ui.label(format!("scan stamps lag the odometry by {lag:.2} s"))
                             .on_hover_text(
                                 "measured from the matched and the odometry headings; \
-                                 local.scan_latency_s in the config corrects for it",
+                                 once settled (300 scan pairs) the scans are matched \
+                                 at it, unless local.estimate_scan_latency is off",
                             );
                     }
                     if let Some(mme) = p.map_entropy {

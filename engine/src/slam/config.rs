@@ -106,8 +106,15 @@ pub struct LocalSlamConfig {
     /// takes about 0.1 s), when the driver stamps on arrival. The scan is
     /// matched at the odometry's pose that much earlier. 0 takes the stamps
     /// as they are. Each run estimates the lag
-    /// ([`crate::slam::latency`], `scan_latency` in a run's summary).
+    /// ([`crate::slam::latency`], `scan_latency` in a run's summary); with
+    /// `estimate_scan_latency` this holds only until the estimate settles.
     pub scan_latency_s: f64,
+    /// Match each scan at the run's own lag estimate once it has settled
+    /// (300 scan pairs compared; `scan_latency_s` until then). The lag is
+    /// the robot's, so it is measured, not configured: aces' 0.06 s and
+    /// mit-csail's 0.13 s applied took their errors down (aces 0.0380 →
+    /// 0.0364 m over five translation weights), intel's is 0.
+    pub estimate_scan_latency: bool,
     /// De-skew scans that time their beams (ROS `time_increment`): each
     /// beam is placed where the motion model's velocity puts the robot
     /// when it was taken. CARMEN logs do not time beams.
@@ -136,6 +143,7 @@ impl Default for LocalSlamConfig {
             range_filter: RangeFilterConfig::default(),
             voxel_filter_size: 0.025,
             scan_latency_s: 0.0,
+            estimate_scan_latency: true,
             deskew: true,
             point_filter: None,
             adaptive_voxel_filter: AdaptiveVoxelConfig::default(),

@@ -9,8 +9,9 @@
 //! which spans the start or end of a turn, and each candidate lag's cost
 //! is a sum of clipped squared residuals, so that odometry glitches and bad
 //! matches cost a bounded amount. The estimate does not depend on
-//! [`crate::slam::config::LocalSlamConfig::scan_latency_s`]: that moves the
-//! prediction, not where the scan matches.
+//! [`crate::slam::config::LocalSlamConfig::scan_latency_s`] or on whether
+//! local SLAM applies the estimate: those move the prediction, not where the
+//! scan matches.
 
 use std::collections::VecDeque;
 
@@ -28,6 +29,11 @@ const MAX_BASELINE_NS: i64 = 1_000_000_000;
 const CLIP_RAD: f64 = 5.0 * std::f64::consts::PI / 180.0;
 /// Pairs below which there is no estimate.
 const MIN_PAIRS: u64 = 50;
+/// Pairs from which the estimate is [`ScanLatencyEstimator::settled`]. The
+/// first estimates swing: intel's read 0.24 s at 150 pairs (its log's
+/// first 20 s), then 0 from 177 on; mit-csail's 0.09–0.25 s before 100
+/// pairs, 0.13–0.15 s from 300 on; aces' 0.06–0.07 s from 170 on.
+const SETTLED_PAIRS: u64 = 300;
 /// A lag is reported only where it lowers the cost by this fraction of
 /// lag 0's: a flat cost (no change of turn rate, or odometry that follows
 /// the matches) shows no lag.
@@ -144,6 +150,14 @@ impl ScanLatencyEstimator {
         self.pairs += 1;
     }
 
+    /// The estimated lag, s, once enough pairs were compared for it to be
+    /// acted on (see `SETTLED_PAIRS`).
+    pub fn settled(&self) -> Option<f64> {
+        self.estimate()
+            .filter(|e| e.pairs >= SETTLED_PAIRS)
+            .map(|e| e.lag_s)
+    }
+
     /// The lag of least cost, once enough scan pairs were compared (0 when
     /// no lag lowers the cost by 2 %).
     pub fn estimate(&self) -> Option<LatencyEstimate> {
@@ -168,8 +182,21 @@ impl ScanLatencyEstimator {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
+
+    /// An estimator fed `scans` scans 75 ms apart of a robot [`turning`],
+    /// stamped `lag_ns` late, with exact odometry.
+    pub(crate) fn fed(lag_ns: i64, scans: i64) -> ScanLatencyEstimator {
+        let mut estimator = ScanLatencyEstimator::default();
+        for i in 20..20 + scans {
+            let stamp = i * 75_000_000;
+            estimator.add(stamp, turning(stamp - lag_ns), |a, b| {
+                Some(turning(b) - turning(a))
+            });
+        }
+        estimator
+    }
 
     /// Turns at 0.6 rad/s for two seconds, then straight for two.
     fn turning(t_ns: i64) -> f64 {
@@ -236,6 +263,16 @@ mod tests {
             });
         }
         assert_eq!(estimator.estimate().map(|e| e.lag_s), Some(0.0));
+    }
+
+    #[test]
+    fn an_estimate_settles_only_after_enough_pairs() {
+        let pairs = |scans| fed(100_000_000, scans).estimate().map(|e| e.pairs);
+        // Each scan after the first half second makes a pair.
+        let scans = (1..800).find(|&n| pairs(n) == Some(SETTLED_PAIRS)).unwrap();
+        assert_eq!(fed(100_000_000, scans - 1).settled(), None);
+        assert!(fed(100_000_000, scans - 1).estimate().is_some());
+        assert_eq!(fed(100_000_000, scans).settled(), Some(0.1));
     }
 
     #[test]

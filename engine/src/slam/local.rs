@@ -197,7 +197,11 @@ impl LocalSlam {
         // pose at the stamp, carried forward by the odometry (the usual
         // treatment of a delayed measurement), so that every model — the
         // filters cannot step back in time — sees measurements in order.
-        let latency_ns = (self.cfg.scan_latency_s * 1e9) as i64;
+        let latency_s = match self.latency.settled() {
+            Some(lag_s) if self.cfg.estimate_scan_latency => lag_s,
+            _ => self.cfg.scan_latency_s,
+        };
+        let latency_ns = (latency_s * 1e9) as i64;
         let since_taken = (latency_ns > 0)
             .then(|| self.motion.odometry_between(time_ns - latency_ns, time_ns))
             .flatten();
@@ -435,5 +439,27 @@ mod tests {
         let (x, _, _) = xyt(&local.motion().predict(1_000_000_000));
         assert!((x - 1.0).abs() < 1e-9, "{x}");
         assert_eq!(late.time_ns, 1_000_000_000);
+    }
+
+    #[test]
+    fn a_settled_latency_estimate_takes_the_place_of_the_configured_lag() {
+        // As in the test above, with no lag configured: the scan's pose is
+        // the prediction, and a settled estimate of 0.1 s puts it 0.1 m back.
+        for (estimate_scan_latency, x_expected) in [(true, 0.9), (false, 1.0)] {
+            let mut local = driving_robot(LocalSlamConfig {
+                estimate_scan_latency,
+                ..Default::default()
+            });
+            local.latency = crate::slam::latency::tests::fed(100_000_000, 1000);
+            assert_eq!(local.latency.settled(), Some(0.1));
+            let result = local
+                .add_scan(1_000_000_000, &arc_scan(0.0), &Rigid2::identity())
+                .expect("the scan has returns");
+            let (x, _, _) = xyt(&result.local_pose);
+            assert!(
+                (x - x_expected).abs() < 1e-9,
+                "estimate applied: {estimate_scan_latency}, x {x}"
+            );
+        }
     }
 }

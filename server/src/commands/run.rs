@@ -80,8 +80,8 @@ pub struct Summary {
     /// What the UKF / AUKF motion model did, if one ran.
     pub fusion: Option<FusionSummary>,
     /// How late the scans were stamped, judged against the odometry (None
-    /// without odometry or enough turning); compare with the configured
-    /// `local.scan_latency_s`.
+    /// without odometry or enough turning); with `local.estimate_scan_latency`
+    /// the scans were matched at it once it had settled.
     pub scan_latency: Option<LatencyEstimate>,
     /// How crisp the map is: the mean map entropy of the log's scans at
     /// the run's scan poses (0.3 m, as `eval --log` and `compare` score
@@ -179,9 +179,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     if let Some(l) = summary.scan_latency {
+        let applied = if config.local.estimate_scan_latency {
+            "matched at it once settled (local.estimate_scan_latency)".to_string()
+        } else {
+            format!(
+                "matched at local.scan_latency_s, {:.2} s",
+                config.local.scan_latency_s
+            )
+        };
         println!(
-            "scan stamps lag the odometry by {:.2} s (residual {:.2}°, {:.2}° at 0 s, {} scan pairs); local.scan_latency_s is {:.2} s",
-            l.lag_s, l.rms_deg, l.rms_at_zero_deg, l.pairs, config.local.scan_latency_s
+            "scan stamps lag the odometry by {:.2} s (residual {:.2}°, {:.2}° at 0 s, {} scan pairs); {applied}",
+            l.lag_s, l.rms_deg, l.rms_at_zero_deg, l.pairs
         );
     }
     println!(
