@@ -292,11 +292,16 @@ pub fn weighted_voxel_filter(
         .iter()
         .enumerate()
         .map(|(i, c)| {
-            let own = counts[i];
-            let (before, after) = neighbours(i);
-            let neighbours = usize::from(before.is_some()) + usize::from(after.is_some());
-            let support =
-                ((own + neighbours).min(cfg.support_points)) as f64 / cfg.support_points as f64;
+            // A voxel holds at least one point: at 1 (the default) every
+            // voxel is fully supported, and its neighbours need no search.
+            let support = if cfg.support_points <= 1 {
+                1.0
+            } else {
+                let (before, after) = neighbours(i);
+                let neighbours = usize::from(before.is_some()) + usize::from(after.is_some());
+                ((counts[i] + neighbours).min(cfg.support_points)) as f64
+                    / cfg.support_points as f64
+            };
             let probability =
                 grid.and_then(|g| g.probability(g.limits().cell_of(&(prediction * c))));
             unknown.push(probability.is_none());

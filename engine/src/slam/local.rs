@@ -197,10 +197,12 @@ impl LocalSlam {
         // pose at the stamp, carried forward by the odometry (the usual
         // treatment of a delayed measurement), so that every model — the
         // filters cannot step back in time — sees measurements in order.
-        let latency_s = match self.latency.settled() {
-            Some(lag_s) if self.cfg.estimate_scan_latency => lag_s,
-            _ => self.cfg.scan_latency_s,
-        };
+        let latency_s = self
+            .cfg
+            .estimate_scan_latency
+            .then(|| self.latency.settled())
+            .flatten()
+            .unwrap_or(self.cfg.scan_latency_s);
         let latency_ns = (latency_s * 1e9) as i64;
         let since_taken = (latency_ns > 0)
             .then(|| self.motion.odometry_between(time_ns - latency_ns, time_ns))
