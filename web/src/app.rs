@@ -115,14 +115,65 @@ enum YAxis {
     Decades,
 }
 
-/// `[t, value]` points for a [`YAxis::Decades`] plot; values ≤ 0 (no
-/// logarithm) are left out.
-fn decades(points: Vec<[f64; 2]>) -> Vec<[f64; 2]> {
-    points
-        .into_iter()
-        .filter(|p| p[1] > 0.0)
-        .map(|[t, v]| [t, v.log10()])
-        .collect()
+impl YAxis {
+    /// `[t, value]` points as this axis plots them: on [`YAxis::Decades`]
+    /// their log₁₀, values ≤ 0 (no logarithm) left out.
+    fn plotted(self, points: Vec<[f64; 2]>) -> Vec<[f64; 2]> {
+        match self {
+            YAxis::Linear => points,
+            YAxis::Decades => points
+                .into_iter()
+                .filter(|p| p[1] > 0.0)
+                .map(|[t, v]| [t, v.log10()])
+                .collect(),
+        }
+    }
+
+    /// `plot`'s grid, axis labels and hover text for values plotted by
+    /// [`YAxis::plotted`].
+    fn configure(self, plot: Plot<'_>) -> Plot<'_> {
+        match self {
+            YAxis::Linear => plot,
+            YAxis::Decades => plot
+                // A line per decade, or per 2, 5, … decades where they would
+                // crowd; egui paints no label closer than ~20 points to the
+                // next, and the grid's base step stands for ~8.
+                .y_grid_spacer(|input| {
+                    let (lo, hi) = input.bounds;
+                    if !(lo.is_finite() && hi.is_finite()) {
+                        return Vec::new();
+                    }
+                    // At most ~50 lines however far the view is zoomed out.
+                    let step = [1.0, 2.0, 5.0, 10.0, 20.0, 50.0]
+                        .into_iter()
+                        .find(|s| *s >= 3.0 * input.base_step_size)
+                        .unwrap_or(100.0)
+                        .max(((hi - lo) / 50.0).ceil());
+                    ((lo / step).ceil() as i64..=(hi / step).floor() as i64)
+                        .map(|k| egui_plot::GridMark {
+                            value: k as f64 * step,
+                            step_size: step,
+                        })
+                        .collect()
+                })
+                .y_axis_formatter(|mark, _| format!("1e{}", mark.value.round()))
+                .label_formatter(|hover| {
+                    let (name, at) = match hover {
+                        egui_plot::HoverPosition::NearDataPoint {
+                            plot_name,
+                            position,
+                            ..
+                        } => (*plot_name, position),
+                        egui_plot::HoverPosition::Elsewhere { position } => ("", position),
+                    };
+                    Some(format!(
+                        "{name}\nt = {:.1} s\n{:.3e}",
+                        at.x,
+                        10f64.powf(at.y)
+                    ))
+                }),
+        }
+    }
 }
 
 /// A diagnostics plot under its title, with a legend and, when the timeline
@@ -149,48 +200,8 @@ fn titled_plot_on(
     body: impl FnOnce(&mut PlotUi<'_>),
 ) {
     ui.label(title);
-    let mut plot = Plot::new(id).height(height);
-    if y_axis == YAxis::Decades {
-        plot = plot
-            // A line per decade, or per 2, 5, … decades where they would
-            // crowd; egui paints no label closer than ~20 points to the
-            // next, and the grid's base step stands for ~8.
-            .y_grid_spacer(|input| {
-                let (lo, hi) = input.bounds;
-                if !(lo.is_finite() && hi.is_finite()) {
-                    return Vec::new();
-                }
-                // At most ~50 lines however far the view is zoomed out.
-                let step = [1.0, 2.0, 5.0, 10.0, 20.0, 50.0]
-                    .into_iter()
-                    .find(|s| *s >= 3.0 * input.base_step_size)
-                    .unwrap_or(100.0)
-                    .max(((hi - lo) / 50.0).ceil());
-                ((lo / step).ceil() as i64..=(hi / step).floor() as i64)
-                    .map(|k| egui_plot::GridMark {
-                        value: k as f64 * step,
-                        step_size: step,
-                    })
-                    .collect()
-            })
-            .y_axis_formatter(|mark, _| format!("1e{}", mark.value.round()))
-            .label_formatter(|hover| {
-                let (name, at) = match hover {
-                    egui_plot::HoverPosition::NearDataPoint {
-                        plot_name,
-                        position,
-                        ..
-                    } => (*plot_name, position),
-                    egui_plot::HoverPosition::Elsewhere { position } => ("", position),
-                };
-                Some(format!(
-                    "{name}\nt = {:.1} s\n{:.3e}",
-                    at.x,
-                    10f64.powf(at.y)
-                ))
-            });
-    }
-    plot
+    y_axis
+        .configure(Plot::new(id).height(height))
         // Small and see-through: these plots are short, and an opaque
         // legend hid a third of each.
         .legend(
@@ -569,8 +580,8 @@ impl App {
                         ui.label(format!("scan stamps lag the odometry by {lag:.2} s"))
                             .on_hover_text(
                                 "measured from the matched and the odometry headings; \
-                                 once settled (300 scan pairs) the scans are matched \
-                                 at it, unless local.estimate_scan_latency is off",
+                                 once it has settled the scans are matched at it, \
+                                 unless local.estimate_scan_latency is off",
                             );
                     }
                     if let Some(mme) = p.map_entropy {
@@ -821,7 +832,7 @@ impl App {
                 |p| {
                     for (label, l) in &filtered {
                         for (odometry, sensor) in sensors {
-                            let r = decades(filter_series(l, odometry, |f| f.r0));
+                            let r = YAxis::Decades.plotted(filter_series(l, odometry, |f| f.r0));
                             if !r.is_empty() {
                                 p.line(Line::new(
                                     format!("R {sensor} ({label})"),
@@ -829,7 +840,8 @@ impl App {
                                 ));
                             }
                         }
-                        let q = decades(l.filter.iter().map(|f| [f.t, f.q_v]).collect());
+                        let q =
+                            YAxis::Decades.plotted(l.filter.iter().map(|f| [f.t, f.q_v]).collect());
                         p.line(Line::new(format!("Q v ({label})"), PlotPoints::from(q)));
                     }
                 },
@@ -938,11 +950,12 @@ impl App {
 
 #[cfg(test)]
 mod tests {
-    use super::decades;
+    use super::YAxis;
 
     #[test]
-    fn decades_plots_log10_and_drops_what_has_no_logarithm() {
-        let plotted = decades(vec![[0.0, 4e-6], [1.0, 0.0], [2.0, -1.0], [3.0, 100.0]]);
+    fn a_decades_axis_plots_log10_and_drops_what_has_no_logarithm() {
+        let plotted =
+            YAxis::Decades.plotted(vec![[0.0, 4e-6], [1.0, 0.0], [2.0, -1.0], [3.0, 100.0]]);
         assert_eq!(plotted.len(), 2);
         assert_eq!(plotted[0][0], 0.0);
         assert!((plotted[0][1] - 4e-6f64.log10()).abs() < 1e-12);

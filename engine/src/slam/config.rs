@@ -110,7 +110,8 @@ pub struct LocalSlamConfig {
     /// `estimate_scan_latency` this holds only until the estimate settles.
     pub scan_latency_s: f64,
     /// Match each scan at the run's own lag estimate once it has settled
-    /// (300 scan pairs compared; `scan_latency_s` until then). The lag is
+    /// ([`crate::slam::latency::ScanLatencyEstimator::settled`];
+    /// `scan_latency_s` until then). The lag is
     /// the robot's, so it is measured, not configured: aces' 0.06 s and
     /// mit-csail's 0.13 s applied took their errors down (aces 0.0380 →
     /// 0.0364 m over five translation weights), intel's is 0.
