@@ -38,7 +38,7 @@ pub struct SlipConfig {
     /// When a slip is detected, re-run the filter from before the slip's
     /// first reading (the change point of the window's mean, see
     /// [`SlipDetector::slip_readings`]) with the slip's readings rejected
-    /// ([`super::rewind`]): accepted, the readings that led up to the
+    /// (`fusion/rewind.rs`): accepted, the readings that led up to the
     /// detection bend the heading and the gyro-bias estimate.
     pub rewind: bool,
 }

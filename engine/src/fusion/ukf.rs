@@ -218,7 +218,7 @@ pub struct UpdateDiagnostics {
     pub gated: bool,
     /// When this update made the slip detector flag a slip: the odometry
     /// updates, this one included, taken back and re-run rejected
-    /// ([`super::rewind`]); 0 otherwise. The diagnostics reported for the
+    /// (`fusion/rewind.rs`); 0 otherwise. The diagnostics reported for the
     /// earlier ones were those of their first run.
     pub rewound: usize,
     /// Process noise variance rates diag(Φ), per second.
