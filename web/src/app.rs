@@ -822,17 +822,18 @@ impl App {
                     }
                 },
             );
+            let noise_axis = YAxis::Decades;
             titled_plot_on(
                 ui,
                 "Adapted noise, log scale: R (first term, per measurement) and Q (v)",
                 "noise",
                 90.0,
-                YAxis::Decades,
+                noise_axis,
                 cursor,
                 |p| {
                     for (label, l) in &filtered {
                         for (odometry, sensor) in sensors {
-                            let r = YAxis::Decades.plotted(filter_series(l, odometry, |f| f.r0));
+                            let r = noise_axis.plotted(filter_series(l, odometry, |f| f.r0));
                             if !r.is_empty() {
                                 p.line(Line::new(
                                     format!("R {sensor} ({label})"),
@@ -840,8 +841,7 @@ impl App {
                                 ));
                             }
                         }
-                        let q =
-                            YAxis::Decades.plotted(l.filter.iter().map(|f| [f.t, f.q_v]).collect());
+                        let q = noise_axis.plotted(l.filter.iter().map(|f| [f.t, f.q_v]).collect());
                         p.line(Line::new(format!("Q v ({label})"), PlotPoints::from(q)));
                     }
                 },

@@ -110,7 +110,8 @@ pub struct Row {
     /// ATE / RPE, if a reference was given.
     pub reference: Option<trajectory::AteRpe>,
     /// The mean map entropy of the log's scans at the run's poses
-    /// ([`mapwright_engine::eval::consistency::EntropyConfig::default`]); lower is crisper.
+    /// ([`mapwright_engine::eval::consistency::EntropyConfig::default`]);
+    /// lower is crisper.
     pub map_entropy: Option<MapEntropy>,
     /// The run's summary.
     pub run: Summary,
