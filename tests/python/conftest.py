@@ -13,10 +13,10 @@ DATA = REPO.parent / "shared" / "data"
 
 @pytest.fixture(scope="session")
 def mapwright():
-    """Runs the mapwright binary (built by tests/run_all.sh) and returns stdout."""
+    """Runs the mapwright binary (built by scripts/test.sh) and returns stdout."""
     binary = os.environ.get("MAPWRIGHT_BIN", str(REPO / "target" / "debug" / "mapwright"))
     if not Path(binary).exists():
-        pytest.fail(f"{binary} not built; run tests/run_all.sh or set MAPWRIGHT_BIN")
+        pytest.fail(f"{binary} not built; run scripts/test.sh or set MAPWRIGHT_BIN")
 
     def run(*args, check=True):
         proc = subprocess.run([binary, *map(str, args)], capture_output=True, text=True)

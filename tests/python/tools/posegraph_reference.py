@@ -16,8 +16,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.linalg import spsolve
 
 REPO = Path(__file__).resolve().parents[3]
 DATA = REPO.parent / "shared" / "data" / "posegraph-g2o"
@@ -71,11 +69,14 @@ def chi2(p, a, b, z, info):
     return float(np.einsum("ki,kij,kj->", e, info, e))
 
 
-def solve(name, max_iterations=500):
-    p, a, b, z, info = load(DATA / f"input_{name}_g2o.g2o")
+def optimise(p, a, b, z, info, max_iterations=500):
+    """Levenberg-Marquardt from the poses p, vertex 0 fixed: (poses, chi2, iterations)."""
+    # Imported here so that the loaders and error terms need numpy alone.
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
     n = len(p)
-    start = chi2(p, a, b, z, info)
-    cost, lam = start, 1e-4
+    cost, lam = chi2(p, a, b, z, info), 1e-4
     for it in range(max_iterations):
         e, ja, jb = errors(p, a, b, z)
         rows, cols, vals = [], [], []
@@ -107,8 +108,15 @@ def solve(name, max_iterations=500):
                 break
         if done:
             break
-    print(f"{name}: {n} poses, {len(a)} edges, chi2 {start:.6f} -> {cost:.9f} in {it + 1} iterations")
-    return {"vertices": n, "edges": len(a), "initial_chi2": start, "chi2": cost, "iterations": it + 1}
+    return p, cost, it + 1
+
+
+def solve(name, max_iterations=500):
+    p, a, b, z, info = load(DATA / f"input_{name}_g2o.g2o")
+    start = chi2(p, a, b, z, info)
+    _, cost, iterations = optimise(p, a, b, z, info, max_iterations)
+    print(f"{name}: {len(p)} poses, {len(a)} edges, chi2 {start:.6f} -> {cost:.9f} in {iterations} iterations")
+    return {"vertices": len(p), "edges": len(a), "initial_chi2": start, "chi2": cost, "iterations": iterations}
 
 
 if __name__ == "__main__":

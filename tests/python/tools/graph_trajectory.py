@@ -1,0 +1,157 @@
+"""A second reference trajectory for a CARMEN log, from a published pose graph.
+
+Carlone's 2D benchmark graphs were built from some of the logs in
+../shared/data: CSAIL_P_toro.graph from mit-csail (1045 vertices; its chain
+is 383 m and 168 rad long, the log's odometry 374 m and 156 rad), INTEL from
+intel. Their vertices carry no time, so this tool
+
+1. finds, by dynamic programming, the increasing sequence of scans whose
+   relative motions best fit the graph's consecutive edges (a motion taken
+   from a run's scans.tum, --motion, or from the log's own odometry);
+2. optimises the graph (posegraph_reference.optimise, vertex 0 fixed);
+3. writes the optimised vertex poses as TUM, stamped with their scans'
+   ipc_timestamps, for `mapwright eval TRAJ --reference OUT.tum`.
+
+The association uses only relative motions over one edge (a few scans), so
+the run given as --motion does not shape the reference's geometry; it does
+time it, which favours that run by the little a misplaced stamp costs.
+Needs numpy and scipy.
+
+    python tests/python/tools/graph_trajectory.py GRAPH LOG OUT.tum [--motion RUN/scans.tum] [--max-gap N]
+"""
+
+import argparse
+import gzip
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import posegraph_reference as pg  # noqa: E402
+
+
+def load_toro(path):
+    """TORO 2D: VERTEX2 id x y theta; EDGE2 a b dx dy dtheta Ixx Ixy Iyy Itt Ixt Iyt."""
+    ids, poses, a, b, z, info = {}, [], [], [], [], []
+    for line in open(path):
+        f = line.split()
+        if not f:
+            continue
+        if f[0] == "VERTEX2":
+            ids[int(f[1])] = len(poses)
+            poses.append([float(v) for v in f[2:5]])
+        elif f[0] == "EDGE2":
+            a.append(ids[int(f[1])])
+            b.append(ids[int(f[2])])
+            z.append([float(v) for v in f[3:6]])
+            ixx, ixy, iyy, itt, ixt, iyt = (float(v) for v in f[6:12])
+            info.append([[ixx, ixy, ixt], [ixy, iyy, iyt], [ixt, iyt, itt]])
+    return np.array(poses), np.array(a), np.array(b), np.array(z), np.array(info)
+
+
+def load_scans(log):
+    """Each FLASER line's printed ipc_timestamp and odometry pose."""
+    opener = gzip.open if Path(log).suffix == ".gz" else open
+    stamps, odometry = [], []
+    for line in opener(log, "rt"):
+        f = line.split()
+        if not f or f[0] != "FLASER":
+            continue
+        n = int(f[1])
+        odometry.append([float(v) for v in f[5 + n:8 + n]])
+        stamps.append(f[8 + n])
+    return stamps, np.array(odometry)
+
+
+def load_tum_poses(stamps, path):
+    """The TUM file's pose at each scan stamp (the previous one where it has none)."""
+    poses = {}
+    for line in open(path):
+        f = line.split()
+        if f and not f[0].startswith("#"):
+            theta = 2 * math.atan2(float(f[6]), float(f[7]))
+            poses[round(float(f[0]), 6)] = (float(f[1]), float(f[2]), theta)
+    out, last = [], (0.0, 0.0, 0.0)
+    for s in stamps:
+        last = poses.get(round(float(s), 6), last)
+        out.append(last)
+    return np.array(out)
+
+
+def relative(frm, to):
+    """frm⁻¹ · to for arrays of (x, y, theta)."""
+    c, s = np.cos(frm[:, 2]), np.sin(frm[:, 2])
+    dx, dy = to[:, 0] - frm[:, 0], to[:, 1] - frm[:, 1]
+    return np.stack([c * dx + s * dy, -s * dx + c * dy, pg.wrap(to[:, 2] - frm[:, 2])], axis=1)
+
+
+def edge_cost(rel, edge):
+    """Squared misfit of relative motions to one edge, σ 3 cm + 5 % and 0.02 rad + 5 %."""
+    st = 0.03 + 0.05 * math.hypot(edge[0], edge[1])
+    sr = 0.02 + 0.05 * abs(edge[2])
+    return ((rel[:, 0] - edge[0]) ** 2 + (rel[:, 1] - edge[1]) ** 2) / st**2 + pg.wrap(rel[:, 2] - edge[2]) ** 2 / sr**2
+
+
+def associate(motion, edges, max_gap):
+    """The increasing scan indices, one per vertex, that minimise the summed edge cost."""
+    scans = len(motion)
+    cost = np.zeros(scans)  # best cost of a path whose current vertex is at scan s
+    back = np.zeros((len(edges) + 1, scans), dtype=np.int32)
+    rel = [relative(motion[:-gap], motion[gap:]) for gap in range(1, max_gap + 1)]
+    for i, edge in enumerate(edges, start=1):
+        best = np.full(scans, np.inf)
+        for gap in range(1, max_gap + 1):
+            cand = cost[:-gap] + edge_cost(rel[gap - 1], edge)
+            better = cand < best[gap:]
+            best[gap:][better] = cand[better]
+            back[i, gap:][better] = gap
+        cost = best
+    s = int(np.argmin(cost))
+    total, path = cost[s], [s]
+    for i in range(len(edges), 0, -1):
+        s -= back[i, s]
+        path.append(s)
+    return np.array(path[::-1]), total
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("graph")
+    ap.add_argument("log")
+    ap.add_argument("out")
+    ap.add_argument("--motion", help="a run's scans.tum whose relative motions time the vertices")
+    ap.add_argument("--max-gap", type=int, default=150, help="most scans between two vertices")
+    args = ap.parse_args()
+
+    graph = pg.load(args.graph) if args.graph.endswith(".g2o") else load_toro(args.graph)
+    p, a, b, z, info = graph
+    chain = np.flatnonzero(b == a + 1)
+    edges = z[chain[np.argsort(a[chain])]]
+    if len(edges) != len(p) - 1:
+        sys.exit(f"{args.graph}: the consecutive edges do not form a chain")
+    stamps, odometry = load_scans(args.log)
+    motion = load_tum_poses(stamps, args.motion) if args.motion else odometry
+    path, total = associate(motion, edges, args.max_gap)
+    if np.diff(path).max() == args.max_gap:
+        print(f"warning: two vertices are --max-gap ({args.max_gap}) scans apart; a larger one may fit better")
+    misfit = relative(motion[path[:-1]], motion[path[1:]]) - edges
+    shift = np.hypot(misfit[:, 0], misfit[:, 1])
+    turn = np.degrees(np.abs(pg.wrap(misfit[:, 2])))
+    q = [50, 90, 99, 100]
+    print(f"{len(p)} vertices on {len(stamps)} scans (gaps {np.diff(path).min()}-{np.diff(path).max()}), "
+          f"cost {total / len(edges):.2f} per edge; edge misfit p50/p90/p99/max "
+          f"{' / '.join(f'{v:.3f}' for v in np.percentile(shift, q))} m, "
+          f"{' / '.join(f'{v:.2f}' for v in np.percentile(turn, q))} deg")
+    start = pg.chi2(p, a, b, z, info)
+    poses, chi2, iterations = pg.optimise(p, a, b, z, info, max_iterations=3000)
+    print(f"chi2 {start:.1f} -> {chi2:.6f} in {iterations} iterations")
+    with open(args.out, "w") as out:
+        for s, (x, y, theta) in zip(path, poses):
+            out.write(f"{stamps[s]} {x:.6f} {y:.6f} 0 0 0 {math.sin(theta / 2):.9f} {math.cos(theta / 2):.9f}\n")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
