@@ -25,7 +25,8 @@ pub struct Args {
     /// TOML file overriding configuration defaults (shared by every variant).
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Where each variant's results go (default: out/compare/<log name>).
+    /// Where each variant's results go (default: out/compare/STEM, STEM the
+    /// log's file name without extensions).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Only these variants (baseline, aukf, weighted-voxel, improved).

@@ -22,7 +22,8 @@ pub struct Args {
     /// TOML file overriding configuration defaults.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Output directory (default: out/<log name>).
+    /// Output directory (default: out/STEM, STEM the log's file name without
+    /// extensions).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Scan topic (default: the first scan stream).
