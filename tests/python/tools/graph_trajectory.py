@@ -7,7 +7,8 @@ intel. Their vertices carry no time, so this tool
 
 1. finds, by dynamic programming, the increasing sequence of scans whose
    relative motions best fit the graph's consecutive edges (a motion taken
-   from a run's scans.tum, --motion, or from the log's own odometry);
+   from a run's scans.tum, --motion, or from the log's own odometry, a
+   poorer clock where it stalls, as mit-csail's does);
 2. optimises the graph (posegraph_reference.optimise, vertex 0 fixed);
 3. writes the optimised vertex poses as TUM, stamped with their scans'
    ipc_timestamps, for `mapwright eval TRAJ --reference OUT.tum`.
@@ -15,7 +16,7 @@ intel. Their vertices carry no time, so this tool
 The association uses only relative motions over one edge (a few scans), so
 the run given as --motion does not shape the reference's geometry; it does
 time it, which favours that run by the little a misplaced stamp costs.
-Needs numpy and scipy.
+GRAPH is TORO or g2o. Needs numpy and scipy.
 
     python tests/python/tools/graph_trajectory.py GRAPH LOG OUT.tum [--motion RUN/scans.tum] [--max-gap N]
 """
@@ -30,25 +31,6 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import posegraph_reference as pg  # noqa: E402
-
-
-def load_toro(path):
-    """TORO 2D: VERTEX2 id x y theta; EDGE2 a b dx dy dtheta Ixx Ixy Iyy Itt Ixt Iyt."""
-    ids, poses, a, b, z, info = {}, [], [], [], [], []
-    for line in open(path):
-        f = line.split()
-        if not f:
-            continue
-        if f[0] == "VERTEX2":
-            ids[int(f[1])] = len(poses)
-            poses.append([float(v) for v in f[2:5]])
-        elif f[0] == "EDGE2":
-            a.append(ids[int(f[1])])
-            b.append(ids[int(f[2])])
-            z.append([float(v) for v in f[3:6]])
-            ixx, ixy, iyy, itt, ixt, iyt = (float(v) for v in f[6:12])
-            info.append([[ixx, ixy, ixt], [ixy, iyy, iyt], [ixt, iyt, itt]])
-    return np.array(poses), np.array(a), np.array(b), np.array(z), np.array(info)
 
 
 def load_scans(log):
@@ -125,8 +107,7 @@ def main():
     ap.add_argument("--max-gap", type=int, default=150, help="most scans between two vertices")
     args = ap.parse_args()
 
-    graph = pg.load(args.graph) if args.graph.endswith(".g2o") else load_toro(args.graph)
-    p, a, b, z, info = graph
+    p, a, b, z, info = pg.load(args.graph)
     chain = np.flatnonzero(b == a + 1)
     edges = z[chain[np.argsort(a[chain])]]
     if len(edges) != len(p) - 1:

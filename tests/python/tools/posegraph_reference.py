@@ -5,6 +5,8 @@ Levenberg-Marquardt written here in NumPy, on SciPy's sparse LU
 (scipy.sparse.linalg.spsolve), with analytic Jacobians of g2o's EDGE_SE2
 error e = t2v(Z^-1 (Xa^-1 Xb)) and the first vertex fixed; writes the
 optimised chi^2 per graph to tests/fixtures/posegraph_reference.json.
+graph_trajectory.py uses its loader (which reads TORO graphs too) and its
+optimiser.
 (SciPy's least_squares 'trf' was tried first and had not converged after
 5000 evaluations on M3500.)
 
@@ -22,20 +24,26 @@ DATA = REPO.parent / "shared" / "data" / "posegraph-g2o"
 
 
 def load(path):
+    """A 2D pose graph, g2o (VERTEX_SE2 / EDGE_SE2 with the information's
+    upper triangle) or TORO (VERTEX2 / EDGE2 with Ixx Ixy Iyy Itt Ixt Iyt):
+    poses, edge ends a and b, measurements z, information matrices."""
     ids, poses, a, b, z, info = {}, [], [], [], [], []
     for line in open(path):
         f = line.split()
         if not f:
             continue
-        if f[0] == "VERTEX_SE2":
+        if f[0] in ("VERTEX_SE2", "VERTEX2"):
             ids[int(f[1])] = len(poses)
             poses.append([float(v) for v in f[2:5]])
-        elif f[0] == "EDGE_SE2":
+        elif f[0] in ("EDGE_SE2", "EDGE2"):
             a.append(ids[int(f[1])])
             b.append(ids[int(f[2])])
             z.append([float(v) for v in f[3:6]])
-            i11, i12, i13, i22, i23, i33 = (float(v) for v in f[6:12])
-            info.append([[i11, i12, i13], [i12, i22, i23], [i13, i23, i33]])
+            if f[0] == "EDGE_SE2":
+                xx, xy, xt, yy, yt, tt = (float(v) for v in f[6:12])
+            else:
+                xx, xy, yy, tt, xt, yt = (float(v) for v in f[6:12])
+            info.append([[xx, xy, xt], [xy, yy, yt], [xt, yt, tt]])
     return np.array(poses), np.array(a), np.array(b), np.array(z), np.array(info)
 
 
