@@ -5,10 +5,9 @@ Levenberg-Marquardt written here in NumPy, on SciPy's sparse LU
 (scipy.sparse.linalg.spsolve), with analytic Jacobians of g2o's EDGE_SE2
 error e = t2v(Z^-1 (Xa^-1 Xb)) and the first vertex fixed; writes the
 optimised chi^2 per graph to tests/fixtures/posegraph_reference.json.
-graph_trajectory.py uses its loader (which reads TORO graphs too) and its
-optimiser.
 (SciPy's least_squares 'trf' was tried first and had not converged after
-5000 evaluations on M3500.)
+5000 evaluations on M3500.) graph_trajectory.py uses its loader, which
+reads TORO graphs too, and its optimiser.
 
     .venv/bin/python tests/python/tools/posegraph_reference.py [NAME ...]
 """
