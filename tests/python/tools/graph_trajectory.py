@@ -31,6 +31,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import posegraph_reference as pg  # noqa: E402
+import three_cornered_hat  # noqa: E402
 
 
 def load_scans(log):
@@ -47,17 +48,12 @@ def load_scans(log):
     return stamps, np.array(odometry)
 
 
-def load_tum_poses(stamps, path):
-    """The TUM file's pose at each scan stamp (the previous one where it has none)."""
-    poses = {}
-    for line in open(path):
-        f = line.split()
-        if f and not f[0].startswith("#"):
-            theta = 2 * math.atan2(float(f[6]), float(f[7]))
-            poses[round(float(f[0]), 6)] = (float(f[1]), float(f[2]), theta)
+def poses_at(stamps, path):
+    """A TUM file's pose at each scan stamp (the previous one where it has none)."""
+    poses = three_cornered_hat.load(path)
     out, last = [], (0.0, 0.0, 0.0)
     for s in stamps:
-        last = poses.get(round(float(s), 6), last)
+        last = poses.get(round(float(s) * 1e6), last)
         out.append(last)
     return np.array(out)
 
@@ -113,7 +109,7 @@ def main():
     if len(edges) != len(p) - 1:
         sys.exit(f"{args.graph}: the consecutive edges do not form a chain")
     stamps, odometry = load_scans(args.log)
-    motion = load_tum_poses(stamps, args.motion) if args.motion else odometry
+    motion = poses_at(stamps, args.motion) if args.motion else odometry
     path, total = associate(motion, edges, args.max_gap)
     if np.diff(path).max() == args.max_gap:
         print(f"warning: two vertices are --max-gap ({args.max_gap}) scans apart; a larger one may fit better")

@@ -10,7 +10,9 @@ the stamps all three hold, so each pair is scored on the same poses.
 Each argument is a TUM file, or `ref:F.tsv` for the reference poses of a
 `mapwright eval … --errors F.tsv` (how a corrected CARMEN log, matched to
 the raw log by scan content, becomes stamped poses). A fourth and further
-trajectories are scored against the first three's estimates.
+trajectories are scored against the first three's estimates; through a
+corner whose errors they share (two runs of one engine) that figure means
+nothing, and may come out negative.
 
     python tests/python/tools/three_cornered_hat.py A.tum B.tum ref:C.tsv [D.tum ...]
 """
@@ -21,13 +23,18 @@ import numpy as np
 
 
 def load(arg):
-    """{stamp in µs: (x, y)}."""
-    path, columns = (arg[4:], (5, 6)) if arg.startswith("ref:") else (arg, (1, 2))
+    """{stamp in µs: (x, y, theta)} of a TUM file, or of the reference
+    poses in a `mapwright eval --errors` TSV given as `ref:F.tsv`."""
+    tsv = arg.startswith("ref:")
     out = {}
-    for line in open(path):
+    for line in open(arg[4:] if tsv else arg):
         f = line.split()
         if f and not f[0].startswith("#"):
-            out[round(float(f[0]) * 1e6)] = (float(f[columns[0]]), float(f[columns[1]]))
+            if tsv:
+                pose = (float(f[5]), float(f[6]), float(f[7]))
+            else:
+                pose = (float(f[1]), float(f[2]), 2 * np.arctan2(float(f[6]), float(f[7])))
+            out[round(float(f[0]) * 1e6)] = pose
     return out
 
 
@@ -53,7 +60,7 @@ def main(args):
     common = sorted(set.intersection(*(set(t) for t in tracks)))
     if len(common) < 3:
         sys.exit(f"only {len(common)} stamps in common")
-    xy = [np.array([t[s] for s in common]) for t in tracks]
+    xy = [np.array([t[s][:2] for s in common]) for t in tracks]
     d = {(i, j): ate(xy[i], xy[j]) for i in range(len(xy)) for j in range(len(xy)) if i < j}
     print(f"{len(common)} stamps in common")
     for (i, j), v in d.items():
