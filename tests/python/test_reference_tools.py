@@ -1,6 +1,6 @@
 """The analysis tools that make and weigh second references
-(tests/python/tools/graph_trajectory.py, three_cornered_hat.py), checked on
-synthetic paths whose truth is known."""
+(tests/python/tools/graph_trajectory.py, three_cornered_hat.py,
+wall_orientation.py), checked on synthetic paths whose truth is known."""
 
 import math
 import sys
@@ -11,6 +11,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent / "tools"))
 import graph_trajectory  # noqa: E402
 import three_cornered_hat  # noqa: E402
+import wall_orientation  # noqa: E402
 
 
 def drive(rng, steps=2000):
@@ -70,3 +71,54 @@ def test_the_three_cornered_hat_recovers_independent_errors():
         assert abs(math.sqrt(v) - sigma) < 0.1 * sigma
     # A rigid motion of a track is no error.
     assert three_cornered_hat.ate(tracks[0], tracks[0] @ np.array([[0.0, -1.0], [1.0, 0.0]]).T + 3.0) < 1e-9
+
+
+def cast(pose, walls, angles):
+    """Ranges from a pose to the nearest of some wall segments, per beam."""
+    x, y, theta = pose
+    d = np.c_[np.cos(theta + angles), np.sin(theta + angles)]
+    best = np.full(len(angles), 81.9)
+    for (ax, ay), (bx, by) in walls:
+        e = np.array([bx - ax, by - ay])
+        # Solve origin + t d = a + s e for t > 0, 0 <= s <= 1.
+        det = d[:, 0] * -e[1] + d[:, 1] * e[0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = ((ax - x) * -e[1] + (ay - y) * e[0]) / det
+            s = (d[:, 0] * (ay - y) - d[:, 1] * (ax - x)) / det
+        hit = (np.abs(det) > 1e-12) & (t > 0) & (s >= 0) & (s <= 1)
+        best = np.where(hit & (t < best), t, best)
+    return best
+
+
+def test_the_wall_orientation_sees_a_twist_in_a_rectilinear_room():
+    rng = np.random.default_rng(3)
+    corners = [(0, 0), (20, 0), (20, 12), (0, 12)]
+    walls = [(corners[i], corners[(i + 1) % 4]) for i in range(4)]
+    walls += [((8, 5), (12, 5)), ((12, 5), (12, 7)), ((12, 7), (8, 7)), ((8, 7), (8, 5))]
+    # A corner cut at 45°: a wall of another family, which must not count.
+    walls += [((0, 9), (3, 12))]
+    angles = wall_orientation.beam_angles(361)
+    # Two laps around the pillar at 2 Hz, heading along the path.
+    times = np.arange(0.0, 200.0, 0.5)
+    phase = 2 * np.pi * times / 100
+    poses = np.c_[10 + 6 * np.cos(phase), 6 + 4 * np.sin(phase), phase + np.pi / 2]
+    segments = []
+    for pose in poses:
+        ranges = cast(pose, walls, angles) + rng.normal(0.0, 0.003, len(angles))
+        segments.append(wall_orientation.wall_segments(ranges))
+    assert sum(len(a) for a, _ in segments) > 10 * len(poses)
+
+    def windows(headings):
+        offsets, support = wall_orientation.scan_offsets(segments, headings)
+        return wall_orientation.window_means(times, offsets, support, 20.0)
+
+    true = windows(poses[:, 2])
+    assert wall_orientation.weighted_spread(true) < 0.05
+    # The whole map turned is no error.
+    turned = windows(poses[:, 2] + 0.5)
+    assert np.allclose(turned[:, 2], true[:, 2], atol=1e-6)
+    # The second lap mapped 1° off the first: its walls show it.
+    twisted = windows(poses[:, 2] + np.radians(np.where(times >= 100, 1.0, 0.0)))
+    step = np.mean(twisted[5:, 2]) - np.mean(twisted[:5, 2])
+    assert abs(step - 1.0) < 0.1
+    assert 0.4 < wall_orientation.weighted_spread(twisted) < 0.6
