@@ -39,6 +39,11 @@ fn out_of_range_fusion_values_are_rejected_by_name() {
         let err = SlamConfig::from_toml(&text).unwrap_err();
         assert!(err.contains(field), "{line}: {err}");
     }
+    for value in ["-1.0", "nan"] {
+        let text = format!("[fusion.adaptive]\ngyro_spike_k = {value}\n");
+        let err = SlamConfig::from_toml(&text).unwrap_err();
+        assert!(err.contains("gyro_spike_k"), "{value}: {err}");
+    }
     let ok = SlamConfig::from_toml("[fusion]\nrebase_interval_s = 0.0\n").unwrap();
     assert_eq!(ok.fusion.rebase_interval_s, 0.0);
 }

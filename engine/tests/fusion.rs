@@ -1,11 +1,12 @@
 //! The fusion filters against independent truth: filterpy's UKF on a
 //! recorded sequence, the plain UKF against the adaptive one with its
-//! adaptive terms off, covariance health over a long run, and the simulator.
+//! adaptive terms off, covariance health over a long run, the gyro spike
+//! screen against the integral of the true rate, and the simulator.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
 
-use mapwright_engine::fusion::fuser::FilterKind;
+use mapwright_engine::fusion::fuser::{FilterKind, Fuser};
 use mapwright_engine::fusion::ukf::{AdaptiveConfig, Ukf, UkfConfig};
 use mapwright_engine::sim::{self, Scenario};
 use serde_json::Value;
@@ -135,6 +136,60 @@ fn covariance_stays_symmetric_positive_definite_for_an_hour() {
     let eig = p.symmetric_eigen().eigenvalues;
     assert!(eig.min() > 0.0, "eigenvalues {eig}");
     assert!(states.iter().all(|s| s[2].abs() <= std::f64::consts::PI));
+}
+
+/// The AUKF's heading after 60 s of gyro readings at 100 Hz, `rate(k)` at
+/// reading k, with its spike screen at `k` (0: off); and the readings it
+/// replaced.
+fn gyro_heading(rate: impl Fn(i64) -> f64, spike_k: f64) -> (f64, u64) {
+    let mut config = UkfConfig::default();
+    config.adaptive.gyro_spike_k = spike_k;
+    let mut f = Fuser::new(FilterKind::Aukf, &config);
+    let mut heading = 0.0;
+    let mut last = 0.0;
+    for k in 0..6000 {
+        f.add_yaw_rate(k * 10_000_000, rate(k));
+        // Unwrapped: the filter's heading is wrapped to (−π, π].
+        let theta = f.pose().theta;
+        heading += mapwright_engine::geometry::normalize_angle(theta - last);
+        last = theta;
+    }
+    (heading, f.gyro_spikes())
+}
+
+#[test]
+fn the_gyro_spike_screen_removes_spikes_and_passes_turns() {
+    // A gyro's small noise on a slow turn: ±0.005 rad/s.
+    let noise = |k: i64| 0.005 * (((k * 7919) % 11) as f64 / 5.0 - 1.0);
+    let truth = |k: i64| {
+        if k < 3000 {
+            0.1
+        } else {
+            -0.3 + 0.0002 * (k - 3000) as f64
+        }
+    };
+    // Each rate holds until the next reading, so the heading integrates
+    // readings 0 … 5998: the truth's own integral over them.
+    let true_heading: f64 = (0..5999).map(|k| truth(k) * 0.01).sum();
+    let noise_heading: f64 = (0..5999).map(|k| noise(k) * 0.01).sum();
+
+    // Every 3 s an isolated spike of 2 rad/s: each adds 0.02 rad unscreened.
+    let spiky = |k: i64| truth(k) + noise(k) + if k % 300 == 150 { 2.0 } else { 0.0 };
+    let (unscreened, none) = gyro_heading(spiky, 0.0);
+    assert_eq!(none, 0);
+    assert!((unscreened - true_heading - noise_heading - 20.0 * 0.02).abs() < 1e-6);
+    let (screened, replaced) = gyro_heading(spiky, 4.0);
+    assert_eq!(replaced, 20);
+    assert!(
+        (screened - true_heading).abs() < 0.002,
+        "{screened} vs {true_heading}"
+    );
+
+    // A turn that reverses in one reading and a ramp are no spikes.
+    let clean = |k: i64| truth(k) + noise(k);
+    let (passed, replaced) = gyro_heading(clean, 4.0);
+    assert_eq!(replaced, 0);
+    assert_eq!(passed, gyro_heading(clean, 0.0).0);
 }
 
 /// The UKF's and the AUKF's position RMSE summed over four fixed seeds of

@@ -18,6 +18,7 @@
 //!   distance along the gyro heading (the odometry heading when there is no
 //!   IMU); `ukf` and `aukf` are the filters of [`super::ukf`].
 
+use super::despike::Despike;
 use super::odometry_buffer::same_pose;
 use super::rewind::{History, Input};
 use super::ukf::{Ukf, UkfConfig, UpdateDiagnostics};
@@ -111,6 +112,9 @@ pub struct Fuser {
     /// The AUKF's recent inputs, to re-run a slip's first readings
     /// rejected (see [`super::rewind`]); off for the other kinds.
     history: History,
+    /// The AUKF's gyro spike screen (see [`super::despike`]); off for the
+    /// other kinds.
+    despike: Option<Despike>,
 }
 
 impl Fuser {
@@ -149,6 +153,8 @@ impl Fuser {
             stall_origin: None,
             absolute: false,
             history,
+            despike: (kind == FilterKind::Aukf && config.adaptive.gyro_spike_k > 0.0)
+                .then(|| Despike::new(config.adaptive.gyro_spike_k)),
         }
     }
 
@@ -181,6 +187,11 @@ impl Fuser {
         let mut ahead = self.clone();
         ahead.advance(time_ns);
         ahead.pose()
+    }
+
+    /// Gyro readings the spike screen replaced (the AUKF's; 0 otherwise).
+    pub fn gyro_spikes(&self) -> u64 {
+        self.despike.as_ref().map_or(0, Despike::replaced)
     }
 
     /// Time of the estimate, ns.
@@ -316,6 +327,14 @@ impl Fuser {
     fn on_yaw_rate(&mut self, time_ns: i64, rate: f64) {
         if !rate.is_finite() || self.gyro.is_some_and(|(t, _)| time_ns <= t) {
             return;
+        }
+        // The held rate is integrated from here on: a spike's replacement
+        // takes its place first (what a message in between integrated
+        // stays).
+        if let (Some(spike), Some((t, _))) =
+            (self.despike.as_mut().and_then(|d| d.push(rate)), self.gyro)
+        {
+            self.gyro = Some((t, spike));
         }
         self.advance(time_ns);
         self.gyro = Some((time_ns, rate));

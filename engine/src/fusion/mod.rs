@@ -5,8 +5,10 @@
 //! extrapolator, using wheel odometry and the gyro when the log has them.
 //! [`ukf`] is the (adaptive) unscented Kalman filter of the paper, built on
 //! [`unscented`]; [`fuser::Fuser`] feeds it (or plain dead reckoning) from
-//! time-stamped messages, and [`replay`] runs it over a whole log.
+//! time-stamped messages, screening the AUKF's gyro for isolated spikes
+//! (`despike`), and [`replay`] runs it over a whole log.
 
+mod despike;
 pub mod extrapolator;
 pub mod filter_motion;
 pub mod fuser;

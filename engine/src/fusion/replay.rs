@@ -23,6 +23,8 @@ pub struct Replay {
     pub imu_messages: u64,
     /// The AUKF's fit of the wheel odometry's lag behind the gyro, s.
     pub odometry_lag_s: Option<f64>,
+    /// Gyro readings the AUKF's spike screen replaced.
+    pub gyro_spikes: u64,
 }
 
 /// Fuses the IMU and odometry of `reader` with one estimator; `on_update`
@@ -66,5 +68,6 @@ pub fn replay(
         }
     }
     out.odometry_lag_s = fuser.filter().and_then(|f| f.odometry_lag_s());
+    out.gyro_spikes = fuser.gyro_spikes();
     Ok(out)
 }

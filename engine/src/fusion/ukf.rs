@@ -133,6 +133,11 @@ pub struct AdaptiveConfig {
     /// Wheel-slip detection (with the gate on): while the wheels' yaw rate
     /// stays off the gyro's, both odometry components are rejected.
     pub slip: SlipConfig,
+    /// The gyro spike screen's threshold, in robust standard deviations of
+    /// consecutive readings' differences; 0 turns it off. A reading this far
+    /// off both its neighbours, which agree, is replaced by their mean
+    /// before it is integrated (`fusion::despike`).
+    pub gyro_spike_k: f64,
 }
 
 impl Default for AdaptiveConfig {
@@ -144,6 +149,7 @@ impl Default for AdaptiveConfig {
             min_scale: 0.1,
             max_scale: 100.0,
             slip: SlipConfig::default(),
+            gyro_spike_k: 4.0,
         }
     }
 }
@@ -195,6 +201,12 @@ impl UkfConfig {
             }
             if !(a.min_scale > 0.0 && a.min_scale <= 1.0 && a.max_scale >= 1.0) {
                 return Err("adaptive: need 0 < min_scale ≤ 1 ≤ max_scale".into());
+            }
+            if !(a.gyro_spike_k.is_finite() && a.gyro_spike_k >= 0.0) {
+                return Err(format!(
+                    "adaptive.gyro_spike_k must be finite and ≥ 0, got {}",
+                    a.gyro_spike_k
+                ));
             }
             a.slip.validate().map_err(|e| format!("adaptive.{e}"))?;
         }

@@ -87,6 +87,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(lag) = result.odometry_lag_s.filter(|_| result.imu_messages > 0) {
         println!("the wheels' yaw rate fits the gyro's best {lag:.2} s late");
     }
+    if result.gyro_spikes > 0 {
+        println!("{} gyro spikes replaced", result.gyro_spikes);
+    }
     Ok(())
 }
 
@@ -155,6 +158,7 @@ fn gps_table(args: &Args, config: &SlamConfig) -> anyhow::Result<()> {
     let mut rows: Vec<(&str, Trajectory)> = Vec::new();
     let mut reference = Trajectory::new();
     let mut lag = None;
+    let mut spikes = 0;
     for kind in FilterKind::ALL {
         let r = run_one(&args.log, kind, config, None)?;
         if rows.is_empty() {
@@ -164,6 +168,7 @@ fn gps_table(args: &Args, config: &SlamConfig) -> anyhow::Result<()> {
         if r.imu_messages > 0 {
             lag = lag.or(r.odometry_lag_s);
         }
+        spikes += r.gyro_spikes;
         rows.push((kind.name(), r.trajectory));
     }
     anyhow::ensure!(
@@ -196,9 +201,13 @@ fn gps_table(args: &Args, config: &SlamConfig) -> anyhow::Result<()> {
     }
     if args.json {
         json.insert("aukf_odometry_lag_s".into(), serde_json::to_value(lag)?);
+        json.insert("aukf_gyro_spikes".into(), spikes.into());
         println!("{}", serde_json::to_string_pretty(&json)?);
-    } else if let Some(lag) = lag {
-        println!("aukf: the wheels' yaw rate fits the gyro's best {lag:.2} s late");
+    } else {
+        if let Some(lag) = lag {
+            println!("aukf: the wheels' yaw rate fits the gyro's best {lag:.2} s late");
+        }
+        println!("aukf: {spikes} gyro spikes replaced");
     }
     Ok(())
 }
