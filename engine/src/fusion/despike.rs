@@ -6,13 +6,13 @@
 //! wheels measure the yaw rate, not the heading, and a spike's heading
 //! step outlives it. A spike is told from a change of rate by its
 //! neighbours: the reading before and the one after both lie far, on the
-//! same side, from the one between, and nearer each other than half that. A turn that
-//! begins moves every later reading, so no reading of a step or a ramp is
-//! isolated in that sense. The held reading is judged when the next one
-//! arrives, which is when the filter integrates it (the rate is held from
-//! one reading to the next); a spike is replaced by its neighbours' mean.
-//! "Far" is `k` robust standard deviations of consecutive differences,
-//! from the median of the last [`SCALE_WINDOW`] of them.
+//! same side, from the one between, and nearer each other than half that.
+//! A turn that begins moves every later reading, so no reading of a step
+//! or a ramp is isolated in that sense. The held reading is judged when
+//! the next one arrives, which is when the filter integrates it (the rate
+//! is held from one reading to the next); a spike is replaced by its
+//! neighbours' mean. "Far" is `k` robust standard deviations of
+//! consecutive differences, from the median of the last [`SCALE_WINDOW`].
 
 /// How many recent consecutive differences set the scale.
 pub const SCALE_WINDOW: usize = 64;

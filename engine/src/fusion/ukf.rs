@@ -135,8 +135,9 @@ pub struct AdaptiveConfig {
     pub slip: SlipConfig,
     /// The gyro spike screen's threshold, in robust standard deviations of
     /// consecutive readings' differences; 0 turns it off. A reading this far
-    /// off both its neighbours, which agree, is replaced by their mean
-    /// before it is integrated (`fusion::despike`).
+    /// off both its neighbours, on one side, where they lie nearer each
+    /// other than half that, is replaced by their mean before it is
+    /// integrated (`fusion::despike`).
     pub gyro_spike_k: f64,
 }
 

@@ -18,7 +18,9 @@ direction); walls of a wing built at another angle are not scored. Beam angles a
 odd count spans 180° end to end, an even one from −90° in steps of 180°/n.
 
 Each trajectory is a TUM file, or `ref:F.tsv` for the reference poses of a
-`mapwright eval … --errors F.tsv` (see three_cornered_hat.load).
+`mapwright eval … --errors F.tsv` (see three_cornered_hat.load). Prints,
+per window, the wall length scored (at the first trajectory's poses) and
+each trajectory's mean offset in degrees, then each one's spread.
 
     python tests/python/tools/wall_orientation.py LOG TRAJ [TRAJ ...] [--window SECONDS]
 """
