@@ -50,13 +50,15 @@ impl Despike {
     /// Takes the next reading; returns the held reading's replacement if it
     /// was a spike (then it stands as the next reading's predecessor).
     pub fn push(&mut self, next: f64) -> Option<f64> {
-        let replacement = match (self.before, self.held, self.scale()) {
-            (Some(a), Some(b), Some(scale)) => {
-                let limit = self.k * scale;
+        let replacement = match (self.before, self.held) {
+            (Some(a), Some(b)) => {
                 let (up, down) = (b - a, b - next);
                 let off = up.abs().min(down.abs());
-                let isolated = up * down > 0.0 && off > limit && (next - a).abs() < 0.5 * off;
-                isolated.then_some(0.5 * (a + next))
+                // The shape first: the median is needed only for a reading
+                // that stands out on one side.
+                let shaped = up * down > 0.0 && (next - a).abs() < 0.5 * off;
+                let far = || self.scale().is_some_and(|scale| off > self.k * scale);
+                (shaped && far()).then_some(0.5 * (a + next))
             }
             _ => None,
         };

@@ -22,7 +22,6 @@ GRAPH is TORO or g2o. Needs numpy and scipy.
 """
 
 import argparse
-import gzip
 import math
 import sys
 from pathlib import Path
@@ -30,21 +29,17 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import carmen_log  # noqa: E402
 import posegraph_reference as pg  # noqa: E402
 import three_cornered_hat  # noqa: E402
 
 
 def load_scans(log):
     """Each FLASER line's printed ipc_timestamp and odometry pose."""
-    opener = gzip.open if Path(log).suffix == ".gz" else open
     stamps, odometry = [], []
-    for line in opener(log, "rt"):
-        f = line.split()
-        if not f or f[0] != "FLASER":
-            continue
-        n = int(f[1])
-        odometry.append([float(v) for v in f[5 + n:8 + n]])
-        stamps.append(f[8 + n])
+    for stamp, _, odom in carmen_log.flaser(log):
+        stamps.append(stamp)
+        odometry.append(odom)
     return stamps, np.array(odometry)
 
 

@@ -26,13 +26,13 @@ each trajectory's mean offset in degrees, then each one's spread.
 """
 
 import argparse
-import gzip
 import sys
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import carmen_log  # noqa: E402
 import three_cornered_hat  # noqa: E402
 
 SEGMENT_BEAMS = 11
@@ -45,14 +45,7 @@ BAND_DEG = 3.0
 
 def load_scans(log):
     """{printed ipc_timestamp in µs: ranges} of each FLASER line."""
-    opener = gzip.open if Path(log).suffix == ".gz" else open
-    scans = {}
-    for line in opener(log, "rt"):
-        f = line.split()
-        if f and f[0] == "FLASER":
-            n = int(f[1])
-            scans[round(float(f[8 + n]) * 1e6)] = np.array(f[2:2 + n], float)
-    return scans
+    return {round(float(stamp) * 1e6): ranges for stamp, ranges, _ in carmen_log.flaser(log)}
 
 
 def beam_angles(n):
