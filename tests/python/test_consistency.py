@@ -1,9 +1,21 @@
 """`mapwright eval --log`: the mean map entropy (Razlaws et al. 2016) of a
 log's scans at a trajectory's poses, against a brute-force implementation
-written here from the definition."""
+written here from the definition; and the wall-heading spread, against the
+analysis tool tools/wall_orientation.py."""
 
 import json
 import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent / "tools"))
+import carmen_log  # noqa: E402
+import three_cornered_hat  # noqa: E402
+import wall_orientation  # noqa: E402
+
+SAMPLE = Path(__file__).resolve().parents[2] / "assets" / "sample" / "aces-first-300s.clf.gz"
 
 
 def room_ranges(x, y, th, w=6.0, h=4.0, n=180):
@@ -140,3 +152,45 @@ def test_eval_reads_the_scans_as_the_runs_config_says(mapwright, tmp_path):
     assert ok["map_entropy"]["estimate"]["points"] == 1080
     proc = mapwright("eval", traj, "--log", log, "--scan-topic", "/scan", check=False)
     assert proc.returncode == 1 and "'/scan'" in proc.stderr and "FLASER" in proc.stderr, proc.stderr
+
+
+def wall_figure(rows, headings):
+    """wall_orientation's figure over FLASER rows, reading the scans as a run
+    does: readings beyond 30 m (the range filter's, and the 81.91 m
+    no-returns) leave the scan, so a segment may span one; the rest count
+    within 12 m."""
+    segments = []
+    for _, ranges, _ in rows:
+        keep = ranges <= 30.0
+        r, a = ranges[keep], wall_orientation.beam_angles(len(ranges))[keep]
+        points = np.c_[r * np.cos(a), r * np.sin(a)]
+        segments.append(wall_orientation.point_segments(points, r < wall_orientation.MAX_RANGE_M))
+    stamps = np.array([float(s) for s, _, _ in rows])
+    offsets, support = wall_orientation.scan_offsets(segments, headings)
+    means = wall_orientation.window_means(stamps - stamps[0], offsets, support, 20.0)
+    return wall_orientation.weighted_spread(means), sum(w.sum() for _, w in segments), int((means[:, 1] > 0).sum())
+
+
+
+def test_eval_scores_wall_headings_like_the_analysis_tool(mapwright, tmp_path):
+    rows = list(carmen_log.flaser(SAMPLE))
+    mapwright("run", SAMPLE, "--out", tmp_path / "run")
+    odometry = tmp_path / "odometry.tum"
+    odometry.write_text(
+        "".join(f"{s} {x} {y} 0 0 0 {math.sin(a / 2)} {math.cos(a / 2)}\n" for s, _, (x, y, a) in rows)
+    )
+    spreads = {}
+    # The run's pose of every scan, so both place the scans alike.
+    for name, traj in (("slam", tmp_path / "run" / "scans.tum"), ("odometry", odometry)):
+        out = json.loads(mapwright("eval", traj, "--log", SAMPLE, "--json").stdout)["wall_heading"]
+        w = out["estimate"]
+        headings = {t: pose[2] for t, pose in three_cornered_hat.load(str(traj)).items()}
+        placed = [r for r in rows if round(float(r[0]) * 1e6) in headings]
+        assert out["scans"] == w["scans"] == len(placed) > 1800, (out, len(placed))
+        spread, wall_m, windows = wall_figure(placed, [headings[round(float(r[0]) * 1e6)] for r in placed])
+        # Ranges and beam angles travel as f32 inside mapwright.
+        assert abs(w["spread_deg"] - spread) < 1e-4, (name, w, spread)
+        assert abs(w["wall_m"] - wall_m) < 1e-3 * wall_m and w["windows"] == windows, (name, w, wall_m, windows)
+        spreads[name] = spread
+    # Scan matching straightens what the odometry's heading drift bends.
+    assert spreads["slam"] < 0.5 * spreads["odometry"], spreads

@@ -1,11 +1,13 @@
 //! `mapwright compare LOG`: the paper's Table III/IV — baseline, improved
 //! and the two single-improvement ablations on one log, in one process,
 //! scored against relations or a reference trajectory, and, with no
-//! reference needed, by how crisp each map is (mean map entropy).
+//! reference needed, by how crisp each map is (mean map entropy) and how
+//! straight its headings are by the building's walls.
 
 use std::path::{Path, PathBuf};
 
 use mapwright_engine::eval::consistency::MapEntropy;
+use mapwright_engine::eval::walls::WallHeading;
 use mapwright_engine::eval::{self, RelationErrors, relations::Relation, trajectory};
 use mapwright_engine::slam::{Mode, MotionModelKind, PointFilterKind, SlamConfig};
 
@@ -114,6 +116,9 @@ pub struct Row {
     /// ([`mapwright_engine::eval::consistency::EntropyConfig::default`]);
     /// lower is crisper.
     pub map_entropy: Option<MapEntropy>,
+    /// How straight the run's headings are by the building's walls
+    /// ([`mapwright_engine::eval::walls`]); lower is straighter.
+    pub wall_heading: Option<WallHeading>,
     /// The run's summary.
     pub run: Summary,
 }
@@ -152,6 +157,7 @@ pub fn run_variants(
                 .as_ref()
                 .and_then(|r| eval::ate_rpe(&scored, r)),
             map_entropy: None,
+            wall_heading: None,
             run,
         });
         trajectories.push(scored);
@@ -161,6 +167,7 @@ pub fn run_variants(
     let scans = super::run_scans(super::open_log(log)?, base)?;
     for (row, scored) in rows.iter_mut().zip(&trajectories) {
         row.map_entropy = super::run_entropy(&scans, scored);
+        row.wall_heading = super::run_walls(&scans, scored);
     }
     Ok(rows)
 }
@@ -230,7 +237,7 @@ pub fn table(rows: &[Row]) -> String {
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "{:<15} {:>9} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>7} {:>8}",
+        "{:<15} {:>9} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>7} {:>8}",
         "variant",
         "trans (m)",
         "Δ",
@@ -242,6 +249,7 @@ pub fn table(rows: &[Row]) -> String {
         "Δ",
         "step (m)",
         "MME",
+        "walls (°)",
         "points",
         "Δ",
         "wall s",
@@ -257,7 +265,7 @@ pub fn table(rows: &[Row]) -> String {
         let base = |f: &dyn Fn(&Row) -> Option<f64>| first.and_then(f);
         let _ = writeln!(
             out,
-            "{:<15} {:>9} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8.1} {:>8} {:>7.1} {:>6.1}× {:>8.0}",
+            "{:<15} {:>9} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8.1} {:>8} {:>7.1} {:>6.1}× {:>8.0}",
             r.variant,
             fmt(trans(r), 4),
             change(trans(r), base(&trans)),
@@ -269,6 +277,7 @@ pub fn table(rows: &[Row]) -> String {
             change(ate(r), base(&ate)),
             fmt(r.reference.map(|a| a.max_step_error_m), 3),
             fmt(r.map_entropy.map(|e| e.mean_entropy), 3),
+            fmt(r.wall_heading.map(|w| w.spread_deg), 3),
             r.run.points.matched,
             change(points(r), base(&points)),
             r.run.wall_s,
@@ -278,7 +287,7 @@ pub fn table(rows: &[Row]) -> String {
     }
     let _ = writeln!(
         out,
-        "Scored on every scan's pose (scans.tum), not only the graph's nodes. trans / rot: mean absolute relation error; RMS: root mean square; Δ: change from the first row; step: the worst step between consecutive poses, off the reference's; MME: mean map entropy of the log's scans at the run's poses, nats within 0.3 m, lower is crisper (no reference needed); points: matched per scan; peak MiB: the process's peak RSS during that run (the variants run in one process; memory its allocator kept from earlier runs counts too)."
+        "Scored on every scan's pose (scans.tum), not only the graph's nodes. trans / rot: mean absolute relation error; RMS: root mean square; Δ: change from the first row; step: the worst step between consecutive poses, off the reference's; MME: mean map entropy of the log's scans at the run's poses, nats within 0.3 m, lower is crisper (no reference needed); walls: the spread of 20 s windows' mean wall offsets from the map's main direction modulo 90°, lower is straighter (no reference needed; judges headings only, where walls meet at right angles); points: matched per scan; peak MiB: the process's peak RSS during that run (the variants run in one process; memory its allocator kept from earlier runs counts too)."
     );
     out
 }

@@ -1,12 +1,14 @@
 //! `mapwright eval TRAJ`: relation errors against ground-truth relations,
 //! ATE / RPE against a reference trajectory, and (`--log`) the map's
-//! consistency, which needs no reference.
+//! consistency and its headings against the building's walls, which need no
+//! reference.
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 use mapwright_engine::eval;
 use mapwright_engine::eval::consistency::{self, EntropyConfig, MapEntropy};
+use mapwright_engine::eval::walls::{self, WallConfig, WallHeading};
 use mapwright_engine::geometry::Rigid2;
 use mapwright_engine::slam::SlamConfig;
 
@@ -36,7 +38,9 @@ pub struct Args {
     /// on the same scans. The scans are read as the run read them: the
     /// scan stream and range filter of --config (the `config.toml` a run
     /// writes next to its results), else the defaults (the first scan
-    /// stream).
+    /// stream). Also: how straight the trajectory's headings are by the
+    /// building's walls (the spread of time windows' mean wall offsets from
+    /// the map's main direction, modulo 90°), likewise for the reference.
     #[arg(long)]
     pub log: Option<PathBuf>,
     /// With --log: the run's configuration, for its scan stream and range
@@ -57,13 +61,21 @@ pub struct Args {
     pub json: bool,
 }
 
-/// The mean map entropy of the estimate's map and, given a reference, of the
+/// A figure of the estimate's map and, given a reference, of the
 /// reference's, over the scans both place.
 #[derive(Debug, serde::Serialize)]
-struct Consistency {
+struct Scored<T> {
     scans: usize,
-    estimate: Option<MapEntropy>,
-    reference: Option<MapEntropy>,
+    estimate: Option<T>,
+    reference: Option<T>,
+}
+
+/// What `--log` prints: the map entropy and the wall heading.
+struct Consistency {
+    /// Whether a reference was scored too.
+    with_reference: bool,
+    entropy: Scored<MapEntropy>,
+    walls: Scored<WallHeading>,
 }
 
 /// A scan is placed by the reference only at a reference pose's own stamp,
@@ -103,14 +115,27 @@ fn consistency(
             at_estimate(*t).is_some() && (reference.is_none() || at_reference(*t).is_some())
         })
         .collect();
+    let wall_config = WallConfig::default();
+    let scan_walls = walls::walls_of(&scans, &wall_config);
     Ok(Consistency {
-        scans: scans.len(),
-        estimate: consistency::entropy_at(&scans, at_estimate, entropy),
-        reference: reference.and_then(|_| consistency::entropy_at(&scans, at_reference, entropy)),
+        with_reference: reference.is_some(),
+        entropy: Scored {
+            scans: scans.len(),
+            estimate: consistency::entropy_at(&scans, at_estimate, entropy),
+            reference: reference
+                .and_then(|_| consistency::entropy_at(&scans, at_reference, entropy)),
+        },
+        walls: Scored {
+            scans: scans.len(),
+            estimate: walls::wall_heading(&scan_walls, at_estimate, &wall_config),
+            reference: reference
+                .and_then(|_| walls::wall_heading(&scan_walls, at_reference, &wall_config)),
+        },
     })
 }
 
 fn print_consistency(c: &Consistency) {
+    let (e, w) = (&c.entropy, &c.walls);
     let show = |e: &Option<MapEntropy>| {
         e.map_or("– (nothing to score)".to_string(), |e| {
             format!(
@@ -121,25 +146,50 @@ fn print_consistency(c: &Consistency) {
     };
     println!(
         "map entropy over {} scans (lower is crisper): estimate {}",
-        c.scans,
-        show(&c.estimate)
+        e.scans,
+        show(&e.estimate)
     );
-    if c.reference.is_some() {
+    if c.with_reference {
         println!(
             "  the reference's poses, same scans: {}",
-            show(&c.reference)
+            show(&e.reference)
+        );
+    }
+    let show = |w: &Option<WallHeading>| {
+        w.map_or("– (no straight wall)".to_string(), |w| {
+            format!(
+                "{:.3}° over {} windows of {:.0} s ({:.0}% of {:.0} m of wall within ±{}°)",
+                w.spread_deg,
+                w.windows,
+                WallConfig::default().window_s,
+                100.0 * w.aligned_share,
+                w.wall_m,
+                WallConfig::default().band_deg
+            )
+        })
+    };
+    println!(
+        "wall heading spread (lower is straighter): estimate {}",
+        show(&w.estimate)
+    );
+    if c.with_reference {
+        println!(
+            "  the reference's poses, same scans: {}",
+            show(&w.reference)
         );
     }
 }
 
-/// `value` with the consistency figures added as `map_entropy`, for JSON.
+/// `value` with the consistency figures added as `map_entropy` and
+/// `wall_heading`, for JSON.
 fn with_consistency(
     value: impl serde::Serialize,
     c: Option<&Consistency>,
 ) -> anyhow::Result<serde_json::Value> {
     let mut v = serde_json::to_value(value)?;
     if let (Some(c), Some(map)) = (c, v.as_object_mut()) {
-        map.insert("map_entropy".into(), serde_json::to_value(c)?);
+        map.insert("map_entropy".into(), serde_json::to_value(&c.entropy)?);
+        map.insert("wall_heading".into(), serde_json::to_value(&c.walls)?);
     }
     Ok(v)
 }

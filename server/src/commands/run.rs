@@ -6,6 +6,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use mapwright_engine::eval::consistency::MapEntropy;
+use mapwright_engine::eval::walls::{WallConfig, WallHeading};
 use mapwright_engine::logs::LogReader;
 use mapwright_engine::slam::latency::LatencyEstimate;
 use mapwright_engine::slam::{self, Event, Mode, MotionModelKind, PointFilterKind, SlamConfig};
@@ -90,6 +91,10 @@ pub struct Summary {
     /// from a second read of the log; None when the log cannot be read
     /// again (standard input) or has nothing to score.
     pub map_entropy: Option<MapEntropy>,
+    /// How straight the run's headings are by the building's walls (as
+    /// `eval --log` scores it; lower is straighter), from the same second
+    /// read; None where no straight wall is seen.
+    pub wall_heading: Option<WallHeading>,
 }
 
 /// Opens the log again, for the map entropy after the run.
@@ -177,6 +182,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!(
             "map entropy {:.4} nats (lower is crisper; {} of {} points scored)",
             e.mean_entropy, e.scored, e.points
+        );
+    }
+    if let Some(w) = summary.wall_heading {
+        println!(
+            "wall heading spread {:.3}° (lower is straighter; {} windows, {:.0}% of the walls within ±{}°)",
+            w.spread_deg,
+            w.windows,
+            100.0 * w.aligned_share,
+            WallConfig::default().band_deg
         );
     }
     if let Some(l) = summary.scan_latency {
@@ -306,14 +320,15 @@ pub fn map_log(
         }),
         scan_latency: result.scan_latency,
         map_entropy: None,
+        wall_heading: None,
     };
     if let Some(rescan) = rescan {
         let scored = result.logged(&result.scan_trajectory);
-        let entropy = rescan()
-            .and_then(|reader| Ok(super::run_scans(reader, config)?))
-            .map(|scans| super::run_entropy(&scans, &scored));
-        match entropy {
-            Ok(e) => summary.map_entropy = e,
+        match rescan().and_then(|reader| Ok(super::run_scans(reader, config)?)) {
+            Ok(scans) => {
+                summary.map_entropy = super::run_entropy(&scans, &scored);
+                summary.wall_heading = super::run_walls(&scans, &scored);
+            }
             Err(e) => on_event(&Event::Warning {
                 message: format!("no map entropy: cannot read the log again: {e:#}"),
             }),

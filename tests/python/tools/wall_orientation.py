@@ -58,9 +58,14 @@ def wall_segments(ranges):
     """Directions (rad, scan frame) and lengths (m) of a scan's straight wall pieces."""
     angles = beam_angles(len(ranges))
     ok = (ranges > 0.1) & (ranges < MAX_RANGE_M)
-    points = np.c_[ranges * np.cos(angles), ranges * np.sin(angles)]
+    return point_segments(np.c_[ranges * np.cos(angles), ranges * np.sin(angles)], ok)
+
+
+def point_segments(points, ok):
+    """The straight wall pieces among consecutive points: windows of
+    SEGMENT_BEAMS of them, every second one, all `ok`."""
     directions, lengths = [], []
-    for i in range(0, len(ranges) - SEGMENT_BEAMS + 1, 2):
+    for i in range(0, len(points) - SEGMENT_BEAMS + 1, 2):
         window = slice(i, i + SEGMENT_BEAMS)
         if not ok[window].all():
             continue
