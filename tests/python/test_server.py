@@ -155,6 +155,12 @@ def test_upload_streams_into_the_engine_and_results_match_the_cli(server, mapwri
     assert abs(e["mean_entropy"] - cli["mean_entropy"]) < 1e-5, (e, cli)
     assert cli["points"] > 300_000 and -3 < cli["mean_entropy"] < -2
     assert s["progress"]["map_entropy"] == cli["mean_entropy"]
+    # Likewise the wall-heading spread.
+    walls = json.loads((out / "summary.json").read_text())["wall_heading"]
+    assert s["summary"]["wall_heading"] == walls, (s["summary"], walls)
+    w = scored["wall_heading"]["estimate"]
+    assert w["scans"] == walls["scans"] == 1852 and abs(w["spread_deg"] - walls["spread_deg"]) < 1e-6, (w, walls)
+    assert s["progress"]["wall_heading_deg"] == walls["spread_deg"]
     status, pgm = server.request("GET", f"/api/sessions/{sid}/map.pgm")
     assert status == 200 and pgm.startswith(b"P5\n")
     width, height = map(int, pgm.split(b"\n")[2].split())

@@ -592,6 +592,15 @@ impl App {
                                  ground truth: compare runs of one log by it",
                             );
                     }
+                    if let Some(spread) = p.wall_heading_deg {
+                        ui.label(format!("wall heading spread {spread:.3}°"))
+                            .on_hover_text(
+                                "how straight the headings are: how far 20 s windows' \
+                                 straight walls turn, against the map's main wall \
+                                 direction modulo 90°; lower is straighter. It needs no \
+                                 ground truth where walls meet at right angles",
+                            );
+                    }
                     if s.stale_snapshot {
                         ui.colored_label(
                             Color32::DARK_RED,

@@ -84,6 +84,9 @@ pub struct Progress {
     /// A finished run's mean map entropy, nats (lower is crisper).
     #[serde(default)]
     pub map_entropy: Option<f64>,
+    /// A finished run's wall-heading spread, degrees (lower is straighter).
+    #[serde(default)]
+    pub wall_heading_deg: Option<f64>,
 }
 
 /// One submap as last received: geometry, pose and decoded cells.
@@ -476,12 +479,12 @@ mod tests {
     }
 
     #[test]
-    fn a_row_carries_the_scan_latency_estimate_map_entropy_and_a_stale_snapshot_flag() {
+    fn a_row_carries_the_scan_latency_map_entropy_wall_heading_and_a_stale_snapshot_flag() {
         // As the server lists sessions: fields the app does not show are
         // ignored, a missing or null estimate is none.
         let json = r#"{"sessions":[{"id":"a","name":"aces","mode":"baseline",
             "state":"finished","summary":{"scans":7374},"progress":{"percent":100.0,
-            "scans":7374,"scan_latency_s":0.06,"map_entropy":-2.386}},
+            "scans":7374,"scan_latency_s":0.06,"map_entropy":-2.386,"wall_heading_deg":0.255}},
             {"id":"b","name":"bag","mode":"baseline","state":"finished",
             "progress":{"scans":9,"scan_latency_s":null}},
             {"id":"c","name":"old","mode":"baseline","state":"finished",
@@ -498,6 +501,12 @@ mod tests {
             .map(|s| s.progress.as_ref().and_then(|p| p.map_entropy))
             .collect();
         assert_eq!(mme, [Some(-2.386), None, None]);
+        let walls: Vec<Option<f64>> = list
+            .sessions
+            .iter()
+            .map(|s| s.progress.as_ref().and_then(|p| p.wall_heading_deg))
+            .collect();
+        assert_eq!(walls, [Some(0.255), None, None]);
         let stale: Vec<bool> = list.sessions.iter().map(|s| s.stale_snapshot).collect();
         assert_eq!(stale, [false, false, true]);
     }

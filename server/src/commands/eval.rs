@@ -158,12 +158,11 @@ fn print_consistency(c: &Consistency) {
     let show = |w: &Option<WallHeading>| {
         w.map_or("– (no straight wall)".to_string(), |w| {
             format!(
-                "{:.3}° over {} windows of {:.0} s ({:.0}% of {:.0} m of wall within ±{}°)",
+                "{:.3}° over {} windows of {:.0} s ({:.0}% of the straight walls within ±{}°)",
                 w.spread_deg,
                 w.windows,
                 WallConfig::default().window_s,
                 100.0 * w.aligned_share,
-                w.wall_m,
                 WallConfig::default().band_deg
             )
         })

@@ -184,6 +184,7 @@ fn session_json(app: &App, row: super::store::SessionRow) -> serde_json::Value {
                 "realtime_factor": s["realtime_factor"],
                 "scan_latency_s": s["scan_latency"]["lag_s"],
                 "map_entropy": s["map_entropy"]["mean_entropy"],
+                "wall_heading_deg": s["wall_heading"]["spread_deg"],
             }),
             _ => serde_json::Value::Null,
         };
