@@ -20,6 +20,8 @@
 //! `tests/python/tools/wall_orientation.py` is the independent version a
 //! test checks this one against.
 
+use std::collections::BTreeMap;
+
 use nalgebra::Point2;
 
 use crate::geometry::{Rigid2, normalize_angle};
@@ -213,29 +215,24 @@ pub fn wall_heading(
         .collect();
     let g = main_direction(&in_map, cfg.band_deg);
     let t0 = placed.first()?.0;
-    // Per window: Σ length × offset and Σ length, of the walls in the band.
-    let mut windows: Vec<(f64, f64)> = Vec::new();
+    // Per window: Σ length × offset and Σ length, of the walls in the band
+    // (a map, not a vector: a log's stamps may jump by years).
+    let mut windows: BTreeMap<i64, (f64, f64)> = BTreeMap::new();
     let (mut wall_m, mut aligned_m) = (0.0, 0.0);
     for (t, h, w) in &placed {
-        let i = ((t - t0) as f64 * 1e-9 / cfg.window_s).floor() as usize;
-        if windows.len() <= i {
-            windows.resize(i + 1, (0.0, 0.0));
-        }
+        let i = (t.saturating_sub(t0) as f64 * 1e-9 / cfg.window_s).floor() as i64;
         for w in w.iter() {
             wall_m += w.length;
             let d = deviation_deg(w.direction + h, g);
             if d.abs() < cfg.band_deg {
                 aligned_m += w.length;
-                windows[i].0 += d * w.length;
-                windows[i].1 += w.length;
+                let sums = windows.entry(i).or_default();
+                sums.0 += d * w.length;
+                sums.1 += w.length;
             }
         }
     }
-    let windows: Vec<(f64, f64)> = windows
-        .into_iter()
-        .filter(|w| w.1 > 0.0)
-        .map(|(s, w)| (s / w, w))
-        .collect();
+    let windows: Vec<(f64, f64)> = windows.into_values().map(|(s, w)| (s / w, w)).collect();
     if windows.is_empty() {
         return None;
     }
@@ -371,6 +368,19 @@ mod tests {
         // give or take the windows' unequal wall lengths.
         let h = figure(&twisted).unwrap();
         assert!((h.spread_deg - 0.5).abs() < 0.05, "{h:?}");
+    }
+
+    #[test]
+    fn a_stamp_years_later_is_one_window_more() {
+        let (scans, poses) = scans();
+        let cfg = WallConfig::default();
+        let mut walls = walls_of(&scans, &cfg);
+        walls[119].0 = i64::MAX / 2;
+        let stamps: Vec<i64> = walls.iter().map(|w| w.0).collect();
+        let pose = |t: i64| stamps.iter().position(|&s| s == t).map(|k| poses[k]);
+        let h = wall_heading(&walls, pose, &cfg).unwrap();
+        assert_eq!((h.scans, h.windows), (120, 7));
+        assert!(h.spread_deg < 0.05, "{h:?}");
     }
 
     #[test]
