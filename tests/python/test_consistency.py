@@ -171,7 +171,6 @@ def wall_figure(rows, headings):
     return wall_orientation.weighted_spread(means), sum(w.sum() for _, w in segments), int((means[:, 1] > 0).sum())
 
 
-
 def test_eval_scores_wall_headings_like_the_analysis_tool(mapwright, tmp_path):
     rows = list(carmen_log.flaser(SAMPLE))
     mapwright("run", SAMPLE, "--out", tmp_path / "run")

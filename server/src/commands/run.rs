@@ -97,7 +97,7 @@ pub struct Summary {
     pub wall_heading: Option<WallHeading>,
 }
 
-/// Opens the log again, for the map entropy after the run.
+/// Opens the log again, for the map entropy and wall heading after the run.
 pub type Rescan<'a> = &'a dyn Fn() -> anyhow::Result<Box<dyn LogReader>>;
 
 /// Mean points per matched scan through each filter.
@@ -330,7 +330,9 @@ pub fn map_log(
                 summary.wall_heading = super::run_walls(&scans, &scored);
             }
             Err(e) => on_event(&Event::Warning {
-                message: format!("no map entropy: cannot read the log again: {e:#}"),
+                message: format!(
+                    "no map entropy or wall heading: cannot read the log again: {e:#}"
+                ),
             }),
         }
     }
