@@ -168,13 +168,15 @@ fn main_direction(walls: &[(f64, f64)], band_deg: f64) -> f64 {
         histogram[bin] += w;
     }
     let half = (band_deg / STEP_DEG) as usize;
-    let mass = |i: usize| -> f64 {
-        (0..=2 * half)
-            .map(|k| histogram[(i + bins + k - half) % bins])
-            .sum()
-    };
+    let mass: Vec<f64> = (0..bins)
+        .map(|i| {
+            (0..=2 * half)
+                .map(|k| histogram[(i + bins + k - half) % bins])
+                .sum()
+        })
+        .collect();
     // The first bin of the largest mass.
-    let best = (0..bins).fold(0, |best, i| if mass(i) > mass(best) { i } else { best });
+    let best = (0..bins).fold(0, |best, i| if mass[i] > mass[best] { i } else { best });
     let mut g = (-45.0 + STEP_DEG * best as f64).to_radians();
     for _ in 0..20 {
         let (mut sum, mut weight) = (0.0, 0.0);
