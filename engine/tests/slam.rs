@@ -77,6 +77,22 @@ fn aces_sample_meets_the_relation_bar_and_exports_a_map() {
     assert!(e.rot_abs_mean_deg < 1.0, "{e:?}");
     assert!(result.loop_closures > 10, "the corridor loop closes");
 
+    // The two submaps still active when the log ended were finished and
+    // searched like the others: the robot is back in the corridor of
+    // submaps past, so old nodes close into the older of them.
+    assert!(result.submaps.iter().all(|s| s.finished));
+    let closures_into = |sid: usize| {
+        let c = &result.graph.constraints;
+        c.iter().filter(|c| c.huber.is_some() && c.a == sid).count()
+    };
+    let last = result.submaps.len() - 1;
+    println!(
+        "closures into the last two submaps: {}, {}",
+        closures_into(last - 1),
+        closures_into(last)
+    );
+    assert!(closures_into(last - 1) > 0);
+
     // Every matched scan has a pose; a node's is its graph pose.
     let scans = &result.scan_trajectory;
     assert_eq!(scans.len() as u64, result.scans - result.skipped_scans);

@@ -145,6 +145,8 @@ def test_upload_streams_into_the_engine_and_results_match_the_cli(server, mapwri
     status, scans = server.request("GET", f"/api/sessions/{sid}/scans.tum")
     assert status == 200 and scans.decode() == (out / "scans.tum").read_text()
     assert scans.count(b"\n") == 1852  # every scan of the sample matched
+    status, graph = server.request("GET", f"/api/sessions/{sid}/graph.g2o")
+    assert status == 200 and graph.decode() == (out / "graph.g2o").read_text()
     # The map entropy of the session, of `run` and of `eval --log`, which
     # reads the log itself and the poses as scans.tum rounds them: one figure.
     cli = json.loads((out / "summary.json").read_text())["map_entropy"]

@@ -709,6 +709,7 @@ impl App {
                         ("map PNG", "map.png"),
                         ("trajectory TUM (nodes)", "trajectory.tum"),
                         ("trajectory TUM (every scan)", "scans.tum"),
+                        ("pose graph g2o", "graph.g2o"),
                     ] {
                         ui.hyperlink_to(label, format!("/api/sessions/{id}/{file}"));
                     }

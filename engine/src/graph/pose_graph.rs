@@ -15,6 +15,7 @@ use std::sync::Arc;
 use nalgebra::{Matrix3, Point2, Vector3};
 
 use super::constraints::{ConstraintBuilderConfig, FixedRatioSampler, MatchableSubmap, match_node};
+use super::g2o::G2oGraph;
 use super::optimizer::{OptimizeSummary, OptimizerConfig, PoseConstraint, optimize};
 use crate::geometry::{Rigid2, rigid, xyt};
 use crate::grid::submaps::Submap;
@@ -470,6 +471,32 @@ impl PoseGraph {
 
     fn optimize_now(&mut self, final_run: bool) -> OptimizeSummary {
         self.nodes_since_optimization = 0;
+        let (mut poses, constraints) = self.problem();
+        let mut fixed = vec![false; poses.len()];
+        if let Some(f) = fixed.first_mut() {
+            *f = true;
+        }
+        let cfg = if final_run {
+            &self.cfg.final_optimizer
+        } else {
+            &self.cfg.optimizer
+        };
+        let summary = optimize(&mut poses, &fixed, &constraints, cfg);
+        let ns = self.submaps.len();
+        for (s, p) in self.submaps.iter_mut().zip(&poses) {
+            s.global = rigid(p.x, p.y, p.z);
+        }
+        for (n, p) in self.nodes.iter_mut().zip(&poses[ns..]) {
+            n.global = rigid(p.x, p.y, p.z);
+        }
+        self.last_summary = summary;
+        summary
+    }
+
+    /// The optimisation problem: every submap's then every node's global
+    /// pose as (x, y, θ), and the constraints between them by that index,
+    /// loop closures with the Huber loss.
+    fn problem(&self) -> (Vec<Vector3<f64>>, Vec<PoseConstraint>) {
         let ns = self.submaps.len();
         let index = |v: Var| match v {
             Var::Submap(i) => i,
@@ -479,16 +506,12 @@ impl PoseGraph {
             let (x, y, th) = xyt(t);
             Vector3::new(x, y, th)
         };
-        let mut poses: Vec<Vector3<f64>> = self
+        let poses: Vec<Vector3<f64>> = self
             .submaps
             .iter()
             .map(|s| to_vec(&s.global))
             .chain(self.nodes.iter().map(|n| to_vec(&n.global)))
             .collect();
-        let mut fixed = vec![false; poses.len()];
-        if let Some(f) = fixed.first_mut() {
-            *f = true;
-        }
         let huber = self.cfg.huber_scale;
         let constraints: Vec<PoseConstraint> = self
             .constraints
@@ -501,20 +524,20 @@ impl PoseGraph {
                 huber: (c.kind == ConstraintKind::LoopClosure).then_some(huber),
             })
             .collect();
-        let cfg = if final_run {
-            &self.cfg.final_optimizer
-        } else {
-            &self.cfg.optimizer
-        };
-        let summary = optimize(&mut poses, &fixed, &constraints, cfg);
-        for (s, p) in self.submaps.iter_mut().zip(&poses) {
-            s.global = rigid(p.x, p.y, p.z);
+        (poses, constraints)
+    }
+
+    /// The graph as it stands, in g2o's terms: vertices 0 … S−1 the
+    /// submaps, S … S+N−1 the nodes in order (the lines of
+    /// `trajectory.tum`), the first submap fixed; the loop closures are
+    /// the robust edges.
+    pub fn to_g2o(&self) -> G2oGraph {
+        let (poses, constraints) = self.problem();
+        G2oGraph {
+            ids: (0..poses.len() as i64).collect(),
+            poses,
+            constraints,
         }
-        for (n, p) in self.nodes.iter_mut().zip(&poses[ns..]) {
-            n.global = rigid(p.x, p.y, p.z);
-        }
-        self.last_summary = summary;
-        summary
     }
 
     /// Optimised node poses, with their times.

@@ -64,6 +64,13 @@ pub struct InsertionResult {
     pub started: Option<usize>,
 }
 
+/// A submap marked finished, its grid cropped to what it saw.
+fn finish(mut submap: Submap) -> Arc<Submap> {
+    submap.finished = true;
+    submap.grid = Arc::new(submap.grid.cropped(2));
+    Arc::new(submap)
+}
+
 /// The active submaps of one trajectory.
 #[derive(Debug)]
 pub struct ActiveSubmaps {
@@ -112,12 +119,15 @@ impl ActiveSubmaps {
             result.inserted_into.push(s.id);
         }
         if self.submaps[0].num_range_data >= 2 * self.config.num_range_data {
-            let mut done = self.submaps.remove(0);
-            done.finished = true;
-            done.grid = Arc::new(done.grid.cropped(2));
-            result.finished = Some(Arc::new(done));
+            result.finished = Some(finish(self.submaps.remove(0)));
         }
         result
+    }
+
+    /// Finishes the active submaps, oldest first: the trajectory has ended,
+    /// so no more scans will go into them.
+    pub fn finish_all(&mut self) -> Vec<Arc<Submap>> {
+        self.submaps.drain(..).map(finish).collect()
     }
 
     fn start_submap(&mut self, origin: Point2<f64>) {

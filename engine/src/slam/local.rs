@@ -179,6 +179,11 @@ impl LocalSlam {
         &self.submaps
     }
 
+    /// Ends the trajectory: finishes the active submaps.
+    pub fn finish_submaps(&mut self) -> Vec<Arc<Submap>> {
+        self.submaps.finish_all()
+    }
+
     /// How late the scans so far were stamped, judged against the odometry
     /// (None without odometry or before enough turning).
     pub fn scan_latency(&self) -> Option<LatencyEstimate> {

@@ -12,6 +12,7 @@ use crate::fusion::extrapolator::Extrapolator;
 use crate::fusion::filter_motion::FilterMotion;
 use crate::fusion::fuser::FilterKind;
 use crate::geometry::Rigid2;
+use crate::graph::g2o::G2oGraph;
 use crate::graph::pose_graph::NodeInput;
 use crate::graph::worker::{GraphEvent, GraphWorker};
 use crate::grid::export::{OccupancyMap, merge};
@@ -60,6 +61,8 @@ pub struct RunResult {
     pub log_duration_s: f64,
     /// Final optimisation's χ².
     pub final_chi2: f64,
+    /// The final pose graph ([`PoseGraph::to_g2o`](crate::graph::pose_graph::PoseGraph::to_g2o)).
+    pub graph: G2oGraph,
     /// How late the scans were stamped, judged against the odometry.
     pub scan_latency: Option<super::latency::LatencyEstimate>,
     /// Scan time → the stamp the log printed, where the reader repaired
@@ -302,17 +305,18 @@ impl Slam {
         }
     }
 
-    /// Ends the run: drains the pose graph, runs the final optimisation,
-    /// returns the result.
-    pub fn finish(self, sink: &mut dyn EventSink) -> Result<RunResult, SlamError> {
+    /// Ends the run: finishes the active submaps, so that the graph
+    /// searches every node against them too (otherwise where a log happens
+    /// to end decides whether its last 20–40 s of map can close a loop),
+    /// drains the pose graph, runs the final optimisation, returns the
+    /// result.
+    pub fn finish(mut self, sink: &mut dyn EventSink) -> Result<RunResult, SlamError> {
         let log_duration_s = self.log_time_s();
-        let active: Vec<Arc<Submap>> = self
-            .local
-            .submaps()
-            .active()
-            .iter()
-            .map(|s| Arc::new(s.clone()))
-            .collect();
+        for done in self.local.finish_submaps() {
+            sink.event(&submap_event(&done));
+            self.graph.submap_finished(done.clone());
+            self.finished_submaps.insert(done.id, done);
+        }
         let (graph, events) = self
             .graph
             .finish()
@@ -328,8 +332,6 @@ impl Slam {
             )));
         }
         let mut submaps: Vec<Arc<Submap>> = self.finished_submaps.into_values().collect();
-        submaps.extend(active);
-        submaps.sort_by_key(|s| s.id);
         let submap_poses = graph.submap_poses();
         submaps.truncate(submap_poses.len());
         let trajectory = graph.node_poses();
@@ -351,6 +353,7 @@ impl Slam {
             skipped_scans: self.skipped,
             log_duration_s,
             final_chi2: graph.last_summary.chi2,
+            graph: graph.to_g2o(),
             scan_latency: self.local.scan_latency(),
             logged_stamps: self.logged_stamps,
         })

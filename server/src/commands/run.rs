@@ -208,7 +208,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     println!(
-        "wrote {}/{{map.pgm,map.yaml,map.png,trajectory.tum,scans.tum,summary.json,config.toml}}",
+        "wrote {}/{{map.pgm,map.yaml,map.png,trajectory.tum,scans.tum,graph.g2o,summary.json,config.toml}}",
         out.display()
     );
     Ok(())
@@ -337,12 +337,13 @@ pub fn map_log(
         }
     }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let files: [(&str, Vec<u8>); 7] = [
+    let files: [(&str, Vec<u8>); 8] = [
         ("map.pgm", map.to_pgm()),
         ("map.yaml", map.to_yaml("map.pgm").into_bytes()),
         ("map.png", map.to_png()),
         ("trajectory.tum", result.trajectory_tum().into_bytes()),
         ("scans.tum", result.scan_trajectory_tum().into_bytes()),
+        ("graph.g2o", result.graph.to_text().into_bytes()),
         ("summary.json", serde_json::to_vec_pretty(&summary)?),
         ("config.toml", config.to_toml().into_bytes()),
     ];

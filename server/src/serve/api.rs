@@ -369,12 +369,13 @@ pub async fn delete(
 }
 
 /// The result files a session offers, with their content types.
-const FILES: [(&str, &str); 7] = [
+const FILES: [(&str, &str); 8] = [
     ("map.pgm", "image/x-portable-graymap"),
     ("map.yaml", "application/yaml"),
     ("map.png", "image/png"),
     ("trajectory.tum", "text/plain; charset=utf-8"),
     ("scans.tum", "text/plain; charset=utf-8"),
+    ("graph.g2o", "text/plain; charset=utf-8"),
     ("summary.json", "application/json"),
     ("config.toml", "application/toml"),
 ];
