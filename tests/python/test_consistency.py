@@ -168,7 +168,11 @@ def wall_figure(rows, headings):
     stamps = np.array([float(s) for s, _, _ in rows])
     offsets, support = wall_orientation.scan_offsets(segments, headings)
     means = wall_orientation.window_means(stamps - stamps[0], offsets, support, 20.0)
-    return wall_orientation.weighted_spread(means), sum(w.sum() for _, w in segments), int((means[:, 1] > 0).sum())
+    return (
+        wall_orientation.weighted_spread(means),
+        sum(w.sum() for _, w in segments),
+        means[means[:, 1] > 0],
+    )
 
 
 def test_eval_scores_wall_headings_like_the_analysis_tool(mapwright, tmp_path):
@@ -181,15 +185,34 @@ def test_eval_scores_wall_headings_like_the_analysis_tool(mapwright, tmp_path):
     spreads = {}
     # The run's pose of every scan, so both place the scans alike.
     for name, traj in (("slam", tmp_path / "run" / "scans.tum"), ("odometry", odometry)):
-        out = json.loads(mapwright("eval", traj, "--log", SAMPLE, "--json").stdout)["wall_heading"]
+        tsv = tmp_path / f"{name}-walls.tsv"
+        out = mapwright("eval", traj, "--log", SAMPLE, "--walls", tsv, "--json").stdout
+        out = json.loads(out)["wall_heading"]
         w = out["estimate"]
         headings = {t: pose[2] for t, pose in three_cornered_hat.load(str(traj)).items()}
         placed = [r for r in rows if round(float(r[0]) * 1e6) in headings]
         assert out["scans"] == w["scans"] == len(placed) > 1800, (out, len(placed))
-        spread, wall_m, windows = wall_figure(placed, [headings[round(float(r[0]) * 1e6)] for r in placed])
+        spread, wall_m, means = wall_figure(placed, [headings[round(float(r[0]) * 1e6)] for r in placed])
         # Ranges and beam angles travel as f32 inside mapwright.
         assert abs(w["spread_deg"] - spread) < 1e-4, (name, w, spread)
-        assert abs(w["wall_m"] - wall_m) < 1e-3 * wall_m and w["windows"] == windows, (name, w, wall_m, windows)
+        assert abs(w["wall_m"] - wall_m) < 1e-3 * wall_m and w["windows"] == len(means), (name, w, wall_m)
+        # The windows behind the figure: start, wall in the band, mean
+        # offset; no reference given, so its columns are empty.
+        windows = np.loadtxt(tsv, ndmin=2)
+        assert windows.shape == (len(means), 5), windows.shape
+        assert np.array_equal(windows[:, 0], means[:, 0])
+        assert np.allclose(windows[:, 1], means[:, 1], rtol=1e-3, atol=0.01)
+        assert np.abs(windows[:, 2] - means[:, 2]).max() < 1e-3, (name, windows, means)
+        assert (windows[:, 3] == 0).all() and np.isnan(windows[:, 4]).all()
         spreads[name] = spread
     # Scan matching straightens what the odometry's heading drift bends.
     assert spreads["slam"] < 0.5 * spreads["odometry"], spreads
+    # With the odometry as the reference, each keeps its own windows.
+    both = tmp_path / "both-walls.tsv"
+    mapwright("eval", tmp_path / "run" / "scans.tum", "--reference", odometry, "--log", SAMPLE, "--walls", both)
+    both = np.loadtxt(both, ndmin=2)
+    # (A window where one has no wall in its band is a row of the other's.)
+    for name, cols in (("slam", [1, 2]), ("odometry", [3, 4])):
+        alone = np.loadtxt(tmp_path / f"{name}-walls.tsv", ndmin=2)
+        mine = both[both[:, cols[0]] > 0]
+        assert np.array_equal(mine[:, [0, *cols]], alone[:, :3]), (name, mine, alone)

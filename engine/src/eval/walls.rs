@@ -89,6 +89,20 @@ pub struct WallHeading {
     pub spread_deg: f64,
 }
 
+/// One time window of [`wall_windows`].
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct WallWindow {
+    /// Its start, seconds after the first scan placed.
+    pub start_s: f64,
+    /// Wall length in the band of the main directions, m: what its mean
+    /// rests on.
+    pub wall_m: f64,
+    /// The length-weighted mean offset of those walls from the map's main
+    /// direction, degrees: the window's heading error, plus whatever the
+    /// building departs from right angles there.
+    pub offset_deg: f64,
+}
+
 /// The straight wall segments among a scan's returns, in its frame: windows
 /// of consecutive returns, every second one, that lie within
 /// `max_thickness` of a line at least `min_length` long.
@@ -207,6 +221,24 @@ pub fn wall_heading(
     pose: impl Fn(i64) -> Option<Rigid2>,
     cfg: &WallConfig,
 ) -> Option<WallHeading> {
+    score(walls, pose, cfg).map(|(heading, _)| heading)
+}
+
+/// The windows behind [`wall_heading`]'s figure, in time order, those with
+/// walls in the band: where a map's headings turn, without a reference.
+pub fn wall_windows(
+    walls: &[(i64, Vec<Wall>)],
+    pose: impl Fn(i64) -> Option<Rigid2>,
+    cfg: &WallConfig,
+) -> Vec<WallWindow> {
+    score(walls, pose, cfg).map_or_else(Vec::new, |(_, windows)| windows)
+}
+
+fn score(
+    walls: &[(i64, Vec<Wall>)],
+    pose: impl Fn(i64) -> Option<Rigid2>,
+    cfg: &WallConfig,
+) -> Option<(WallHeading, Vec<WallWindow>)> {
     let placed: Vec<(i64, f64, &[Wall])> = walls
         .iter()
         .filter_map(|(t, w)| Some((*t, pose(*t)?.rotation.angle(), w.as_slice())))
@@ -234,24 +266,32 @@ pub fn wall_heading(
             }
         }
     }
-    let windows: Vec<(f64, f64)> = windows.into_values().map(|(s, w)| (s / w, w)).collect();
+    let windows: Vec<WallWindow> = windows
+        .into_iter()
+        .map(|(i, (s, w))| WallWindow {
+            start_s: i as f64 * cfg.window_s,
+            wall_m: w,
+            offset_deg: s / w,
+        })
+        .collect();
     if windows.is_empty() {
         return None;
     }
-    let total: f64 = windows.iter().map(|w| w.1).sum();
-    let mean = windows.iter().map(|(m, w)| m * w).sum::<f64>() / total;
+    let total: f64 = windows.iter().map(|w| w.wall_m).sum();
+    let mean = windows.iter().map(|w| w.offset_deg * w.wall_m).sum::<f64>() / total;
     let variance = windows
         .iter()
-        .map(|(m, w)| w * (m - mean) * (m - mean))
+        .map(|w| w.wall_m * (w.offset_deg - mean).powi(2))
         .sum::<f64>()
         / total;
-    Some(WallHeading {
+    let heading = WallHeading {
         scans: placed.len(),
         wall_m,
         aligned_share: aligned_m / wall_m,
         windows: windows.len(),
         spread_deg: variance.sqrt(),
-    })
+    };
+    Some((heading, windows))
 }
 
 /// Each scan's wall segments, for [`wall_heading`].
@@ -370,6 +410,16 @@ mod tests {
         // give or take the windows' unequal wall lengths.
         let h = figure(&twisted).unwrap();
         assert!((h.spread_deg - 0.5).abs() < 0.05, "{h:?}");
+        // The windows say where: the last three turned 1° from the first.
+        let cfg = WallConfig::default();
+        let pose = |t: i64| twisted.get((t / 1_000_000_000) as usize).copied();
+        let w = wall_windows(&walls_of(&scans().0, &cfg), pose, &cfg);
+        let starts: Vec<f64> = w.iter().map(|w| w.start_s).collect();
+        assert_eq!(starts, [0.0, 20.0, 40.0, 60.0, 80.0, 100.0]);
+        for (a, b) in w[..3].iter().zip(&w[3..]) {
+            let turn = b.offset_deg - a.offset_deg;
+            assert!((turn - 1.0).abs() < 0.05, "{a:?} {b:?}");
+        }
     }
 
     #[test]

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use mapwright_engine::eval;
 use mapwright_engine::eval::consistency::{self, EntropyConfig, MapEntropy};
-use mapwright_engine::eval::walls::{self, WallConfig, WallHeading};
+use mapwright_engine::eval::walls::{self, WallConfig, WallHeading, WallWindow};
 use mapwright_engine::geometry::Rigid2;
 use mapwright_engine::slam::SlamConfig;
 
@@ -51,6 +51,12 @@ pub struct Args {
     /// scan stream).
     #[arg(long, requires = "log")]
     pub scan_topic: Option<String>,
+    /// With --log: write the wall heading's time windows to this file
+    /// (TSV: window start in s, then for the estimate and for the
+    /// reference the wall length in the band in m and its mean offset in
+    /// degrees), to see where a map's headings turn.
+    #[arg(long, requires = "log")]
+    pub walls: Option<PathBuf>,
     /// With --log: the neighbourhood radius of the map entropy, m. It sets
     /// the scale judged: misplaced scans farther apart than this look like
     /// two crisp walls.
@@ -89,6 +95,8 @@ struct Scoring<'a> {
     log: &'a std::path::Path,
     run: SlamConfig,
     entropy: EntropyConfig,
+    /// Where the wall windows go (`--walls`).
+    walls_out: Option<&'a std::path::Path>,
 }
 
 fn consistency(
@@ -96,7 +104,12 @@ fn consistency(
     estimate: &eval::Trajectory,
     reference: Option<&eval::Trajectory>,
 ) -> anyhow::Result<Consistency> {
-    let Scoring { log, run, entropy } = scoring;
+    let Scoring {
+        log,
+        run,
+        entropy,
+        walls_out,
+    } = scoring;
     let scans = super::run_scans(super::open_log(log)?, run)
         .with_context(|| format!("cannot read {}", log.display()))?;
     // The first reference pose at or after `t − tolerance`, if within it.
@@ -117,6 +130,11 @@ fn consistency(
         .collect();
     let wall_config = WallConfig::default();
     let scan_walls = walls::walls_of(&scans, &wall_config);
+    if let Some(out) = walls_out {
+        let estimate = walls::wall_windows(&scan_walls, at_estimate, &wall_config);
+        let reference = walls::wall_windows(&scan_walls, at_reference, &wall_config);
+        write_wall_windows(out, &estimate, &reference)?;
+    }
     Ok(Consistency {
         with_reference: reference.is_some(),
         entropy: Scored {
@@ -214,7 +232,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 radius: args.entropy_radius,
                 ..EntropyConfig::default()
             };
-            Some(Scoring { log, run, entropy })
+            Some(Scoring {
+                log,
+                run,
+                entropy,
+                walls_out: args.walls.as_deref(),
+            })
         }
         None => None,
     };
@@ -329,6 +352,37 @@ fn write_errors(
             r.y,
             p.reference.rotation.angle()
         );
+    }
+    std::fs::write(out, text).with_context(|| format!("cannot write {}", out.display()))
+}
+
+/// The estimate's wall windows beside the reference's (a window one of
+/// them lacks has no wall and a `nan` offset; both start at the first
+/// scan both place).
+fn write_wall_windows(
+    out: &std::path::Path,
+    estimate: &[WallWindow],
+    reference: &[WallWindow],
+) -> anyhow::Result<()> {
+    use std::collections::BTreeMap;
+    use std::fmt::Write;
+    // Keyed by the window's start in ms: both come from the same index.
+    let key = |w: &WallWindow| (w.start_s * 1e3).round() as i64;
+    let mut rows: BTreeMap<i64, (Option<&WallWindow>, Option<&WallWindow>)> = BTreeMap::new();
+    for w in estimate {
+        rows.entry(key(w)).or_default().0 = Some(w);
+    }
+    for w in reference {
+        rows.entry(key(w)).or_default().1 = Some(w);
+    }
+    let mut text = String::from("# start_s wall_m offset_deg ref_wall_m ref_offset_deg\n");
+    let cells = |w: &Option<&WallWindow>| {
+        w.map_or("0.00 nan".to_string(), |w| {
+            format!("{:.2} {:.4}", w.wall_m, w.offset_deg)
+        })
+    };
+    for (&ms, (e, r)) in &rows {
+        let _ = writeln!(text, "{:.1} {} {}", ms as f64 * 1e-3, cells(e), cells(r));
     }
     std::fs::write(out, text).with_context(|| format!("cannot write {}", out.display()))
 }
