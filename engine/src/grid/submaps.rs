@@ -1,7 +1,8 @@
 //! Submaps: a scan is inserted into the two active submaps; once the newer
 //! one has `num_range_data` scans a third is started and the oldest, then at
-//! twice that, is finished. Matching is against the oldest active submap, the
-//! one with most data (Cartographer's `ActiveSubmaps2D`).
+//! twice that, is finished; when the trajectory ends, both are. Matching is
+//! against the oldest active submap, the one with most data (Cartographer's
+//! `ActiveSubmaps2D`).
 
 use std::sync::Arc;
 
