@@ -6,6 +6,7 @@ Plain `http.client` from the standard library, so these need nothing new.
 
 import http.client
 import json
+import math
 import os
 import subprocess
 import time
@@ -163,6 +164,16 @@ def test_upload_streams_into_the_engine_and_results_match_the_cli(server, mapwri
     w = scored["wall_heading"]["estimate"]
     assert w["scans"] == walls["scans"] == 1852 and abs(w["spread_deg"] - walls["spread_deg"]) < 1e-6, (w, walls)
     assert s["progress"]["wall_heading_deg"] == walls["spread_deg"]
+    # The windows behind the figure, for the web app's plot: one per
+    # window counted, in time order, as `run` wrote them.
+    windows = json.loads((out / "summary.json").read_text())["wall_windows"]
+    assert s["progress"]["wall_windows"] == s["summary"]["wall_windows"] == windows
+    assert len(windows) == walls["windows"] > 5
+    assert all(a["start_ns"] < b["start_ns"] for a, b in zip(windows, windows[1:]))
+    total = sum(w["wall_m"] for w in windows)
+    mean = sum(w["wall_m"] * w["offset_deg"] for w in windows) / total
+    spread = math.sqrt(sum(w["wall_m"] * (w["offset_deg"] - mean) ** 2 for w in windows) / total)
+    assert abs(spread - walls["spread_deg"]) < 1e-9, (spread, walls)
     status, pgm = server.request("GET", f"/api/sessions/{sid}/map.pgm")
     assert status == 200 and pgm.startswith(b"P5\n")
     width, height = map(int, pgm.split(b"\n")[2].split())

@@ -887,6 +887,39 @@ impl App {
                 }
             },
         );
+        // A finished run's headings by the walls, from the session list
+        // (the live feed does not carry them).
+        let ids = self
+            .selected
+            .iter()
+            .chain(self.overlay.iter().map(|o| &o.id));
+        let walls: Vec<(&String, Vec<[f64; 2]>)> = runs
+            .iter()
+            .zip(ids)
+            .filter_map(|((label, l), id)| {
+                let row = self.sessions.iter().find(|s| s.id == *id)?;
+                let series = l.wall_series(&row.progress.as_ref()?.wall_windows);
+                (!series.is_empty()).then_some((label, series))
+            })
+            .collect();
+        if !walls.is_empty() {
+            titled_plot(
+                ui,
+                "Heading by the walls, once run: each 20 s window's mean wall offset from \
+                 the map's main direction (°), at the window's start; a map that turns moves it",
+                "walls",
+                90.0,
+                cursor,
+                |p| {
+                    for (label, series) in walls {
+                        p.line(Line::new(
+                            format!("wall offset ({label})"),
+                            PlotPoints::from(series),
+                        ));
+                    }
+                },
+            );
+        }
         titled_plot(ui, "Scan-matching score", "score", 90.0, cursor, |p| {
             for (label, l) in &runs {
                 p.line(Line::new(

@@ -87,6 +87,30 @@ pub struct Progress {
     /// A finished run's wall-heading spread, degrees (lower is straighter).
     #[serde(default)]
     pub wall_heading_deg: Option<f64>,
+    /// The time windows behind that spread (none while running, or from
+    /// a server that does not send them).
+    #[serde(default, deserialize_with = "null_as_empty")]
+    pub wall_windows: Vec<WallWindow>,
+}
+
+/// One 20 s window of a finished run's wall heading.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+pub struct WallWindow {
+    /// Its start, the scans' stamp, ns.
+    pub start_ns: i64,
+    /// The mean offset of its walls from the map's main direction, degrees.
+    pub offset_deg: f64,
+}
+
+/// A missing or `null` list as an empty one (a summary without the field
+/// gives `null` through the server's JSON).
+fn null_as_empty<'de, D, T>(d: D) -> Result<Vec<T>, D::Error>
+where
+    D: serde::Deserializer<'de>,
+    T: serde::Deserialize<'de>,
+{
+    use serde::Deserialize;
+    Ok(Option::<Vec<T>>::deserialize(d)?.unwrap_or_default())
 }
 
 /// One submap as last received: geometry, pose and decoded cells.
@@ -232,6 +256,15 @@ impl LiveMap {
     /// plotted record), once there is one.
     pub fn plot_time_s(&self, time_ns: i64) -> Option<f64> {
         Some((time_ns - self.first_time_ns?) as f64 * 1e-9)
+    }
+
+    /// A finished run's wall windows on the diagnostics plots' axis:
+    /// (window start, mean wall offset in degrees).
+    pub fn wall_series(&self, windows: &[WallWindow]) -> Vec<[f64; 2]> {
+        windows
+            .iter()
+            .filter_map(|w| Some([self.plot_time_s(w.start_ns)?, w.offset_deg]))
+            .collect()
     }
 
     fn seconds(&mut self, time_ns: i64) -> f64 {
@@ -484,9 +517,11 @@ mod tests {
         // ignored, a missing or null estimate is none.
         let json = r#"{"sessions":[{"id":"a","name":"aces","mode":"baseline",
             "state":"finished","summary":{"scans":7374},"progress":{"percent":100.0,
-            "scans":7374,"scan_latency_s":0.06,"map_entropy":-2.386,"wall_heading_deg":0.255}},
+            "scans":7374,"scan_latency_s":0.06,"map_entropy":-2.386,"wall_heading_deg":0.255,
+            "wall_windows":[{"start_s":0.0,"start_ns":5,"wall_m":3.5,"offset_deg":0.25},
+            {"start_s":20.0,"start_ns":20000000005,"wall_m":1.0,"offset_deg":-0.5}]}},
             {"id":"b","name":"bag","mode":"baseline","state":"finished",
-            "progress":{"scans":9,"scan_latency_s":null}},
+            "progress":{"scans":9,"scan_latency_s":null,"wall_windows":null}},
             {"id":"c","name":"old","mode":"baseline","state":"finished",
             "progress":{"scans":9},"stale_snapshot":true}]}"#;
         let list: SessionList = serde_json::from_str(json).unwrap();
@@ -507,6 +542,26 @@ mod tests {
             .map(|s| s.progress.as_ref().and_then(|p| p.wall_heading_deg))
             .collect();
         assert_eq!(walls, [Some(0.255), None, None]);
+        let windows: Vec<Vec<WallWindow>> = list
+            .sessions
+            .iter()
+            .map(|s| {
+                s.progress
+                    .as_ref()
+                    .map_or_else(Vec::new, |p| p.wall_windows.clone())
+            })
+            .collect();
+        let first = [
+            WallWindow {
+                start_ns: 5,
+                offset_deg: 0.25,
+            },
+            WallWindow {
+                start_ns: 20_000_000_005,
+                offset_deg: -0.5,
+            },
+        ];
+        assert_eq!(windows, [first.to_vec(), vec![], vec![]]);
         let stale: Vec<bool> = list.sessions.iter().map(|s| s.stale_snapshot).collect();
         assert_eq!(stale, [false, false, true]);
     }
@@ -649,6 +704,39 @@ mod tests {
             );
         }
         assert!(series.windows(2).all(|w| w[0][0] < w[1][0]));
+    }
+
+    #[test]
+    fn wall_windows_go_on_the_plots_axis_once_it_has_a_start() {
+        let mut map = LiveMap::default();
+        let windows = [
+            WallWindow {
+                start_ns: 3_000_000_000,
+                offset_deg: 0.4,
+            },
+            WallWindow {
+                start_ns: 23_000_000_000,
+                offset_deg: -0.1,
+            },
+        ];
+        assert!(
+            map.wall_series(&windows).is_empty(),
+            "no axis before a record"
+        );
+        let scan = ScanRecord {
+            time_ns: 1_000_000_000,
+            wall_ms: 0,
+            score: 0.5,
+            points: 100,
+            points_in: 361,
+            points_voxel: 300,
+        };
+        map.apply(Frame::History {
+            scans: vec![scan],
+            filter: Vec::new(),
+            slips: Vec::new(),
+        });
+        assert_eq!(map.wall_series(&windows), [[2.0, 0.4], [22.0, -0.1]]);
     }
 
     #[test]

@@ -94,6 +94,8 @@ pub struct WallHeading {
 pub struct WallWindow {
     /// Its start, seconds after the first scan placed.
     pub start_s: f64,
+    /// Its start as a stamp (the scans' time base), ns.
+    pub start_ns: i64,
     /// Wall length in the band of the main directions, m: what its mean
     /// rests on.
     pub wall_m: f64,
@@ -221,7 +223,7 @@ pub fn wall_heading(
     pose: impl Fn(i64) -> Option<Rigid2>,
     cfg: &WallConfig,
 ) -> Option<WallHeading> {
-    score(walls, pose, cfg).map(|(heading, _)| heading)
+    wall_heading_with_windows(walls, pose, cfg).map(|(heading, _)| heading)
 }
 
 /// The windows behind [`wall_heading`]'s figure, in time order, those with
@@ -231,10 +233,11 @@ pub fn wall_windows(
     pose: impl Fn(i64) -> Option<Rigid2>,
     cfg: &WallConfig,
 ) -> Vec<WallWindow> {
-    score(walls, pose, cfg).map_or_else(Vec::new, |(_, windows)| windows)
+    wall_heading_with_windows(walls, pose, cfg).map_or_else(Vec::new, |(_, windows)| windows)
 }
 
-fn score(
+/// [`wall_heading`] and [`wall_windows`] at once.
+pub fn wall_heading_with_windows(
     walls: &[(i64, Vec<Wall>)],
     pose: impl Fn(i64) -> Option<Rigid2>,
     cfg: &WallConfig,
@@ -270,6 +273,7 @@ fn score(
         .into_iter()
         .map(|(i, (s, w))| WallWindow {
             start_s: i as f64 * cfg.window_s,
+            start_ns: t0.saturating_add((i as f64 * cfg.window_s * 1e9) as i64),
             wall_m: w,
             offset_deg: s / w,
         })
@@ -416,6 +420,7 @@ mod tests {
         let w = wall_windows(&walls_of(&scans().0, &cfg), pose, &cfg);
         let starts: Vec<f64> = w.iter().map(|w| w.start_s).collect();
         assert_eq!(starts, [0.0, 20.0, 40.0, 60.0, 80.0, 100.0]);
+        assert!(w.iter().all(|w| w.start_ns == (w.start_s * 1e9) as i64));
         for (a, b) in w[..3].iter().zip(&w[3..]) {
             let turn = b.offset_deg - a.offset_deg;
             assert!((turn - 1.0).abs() < 0.05, "{a:?} {b:?}");

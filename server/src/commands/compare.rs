@@ -167,7 +167,7 @@ pub fn run_variants(
     let scans = super::run_scans(super::open_log(log)?, base)?;
     for (row, scored) in rows.iter_mut().zip(&trajectories) {
         row.map_entropy = super::run_entropy(&scans, scored);
-        row.wall_heading = super::run_walls(&scans, scored);
+        row.wall_heading = super::run_walls(&scans, scored).map(|(heading, _)| heading);
     }
     Ok(rows)
 }

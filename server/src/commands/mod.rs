@@ -15,7 +15,7 @@ use std::path::Path;
 use anyhow::Context;
 use mapwright_engine::eval::Trajectory;
 use mapwright_engine::eval::consistency::{self, EntropyConfig, MapEntropy, StampedPoints};
-use mapwright_engine::eval::walls::{self, WallConfig, WallHeading};
+use mapwright_engine::eval::walls::{self, WallConfig, WallHeading, WallWindow};
 use mapwright_engine::eval::{relations, trajectory};
 use mapwright_engine::logs::{self, LogError, LogReader};
 use mapwright_engine::slam::SlamConfig;
@@ -40,11 +40,14 @@ pub fn run_entropy(scans: &[StampedPoints], trajectory: &Trajectory) -> Option<M
 }
 
 /// How straight a run's headings are by the building's walls: the
-/// wall-heading spread of `scans` placed at its `trajectory`, as `run`'s
-/// summary and `compare` give it.
-pub fn run_walls(scans: &[StampedPoints], trajectory: &Trajectory) -> Option<WallHeading> {
+/// wall-heading spread of `scans` placed at its `trajectory`, and the time
+/// windows behind it, as `run`'s summary and `compare` give them.
+pub fn run_walls(
+    scans: &[StampedPoints],
+    trajectory: &Trajectory,
+) -> Option<(WallHeading, Vec<WallWindow>)> {
     let cfg = WallConfig::default();
-    walls::wall_heading(
+    walls::wall_heading_with_windows(
         &walls::walls_of(scans, &cfg),
         |t| trajectory::pose_at(trajectory, t),
         &cfg,

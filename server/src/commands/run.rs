@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use mapwright_engine::eval::consistency::MapEntropy;
-use mapwright_engine::eval::walls::{WallConfig, WallHeading};
+use mapwright_engine::eval::walls::{WallConfig, WallHeading, WallWindow};
 use mapwright_engine::logs::LogReader;
 use mapwright_engine::slam::latency::LatencyEstimate;
 use mapwright_engine::slam::{self, Event, Mode, MotionModelKind, PointFilterKind, SlamConfig};
@@ -95,6 +95,9 @@ pub struct Summary {
     /// `eval --log` scores it; lower is straighter), from the same second
     /// read; None where no straight wall is seen.
     pub wall_heading: Option<WallHeading>,
+    /// The 20 s windows behind `wall_heading`'s spread, in time order:
+    /// where the map's headings turn.
+    pub wall_windows: Vec<WallWindow>,
 }
 
 /// Opens the log again, for the map entropy and wall heading after the run.
@@ -321,13 +324,17 @@ pub fn map_log(
         scan_latency: result.scan_latency,
         map_entropy: None,
         wall_heading: None,
+        wall_windows: Vec::new(),
     };
     if let Some(rescan) = rescan {
         let scored = result.logged(&result.scan_trajectory);
         match rescan().and_then(|reader| Ok(super::run_scans(reader, config)?)) {
             Ok(scans) => {
                 summary.map_entropy = super::run_entropy(&scans, &scored);
-                summary.wall_heading = super::run_walls(&scans, &scored);
+                if let Some((heading, windows)) = super::run_walls(&scans, &scored) {
+                    summary.wall_heading = Some(heading);
+                    summary.wall_windows = windows;
+                }
             }
             Err(e) => on_event(&Event::Warning {
                 message: format!(

@@ -185,6 +185,7 @@ fn session_json(app: &App, row: super::store::SessionRow) -> serde_json::Value {
                 "scan_latency_s": s["scan_latency"]["lag_s"],
                 "map_entropy": s["map_entropy"]["mean_entropy"],
                 "wall_heading_deg": s["wall_heading"]["spread_deg"],
+                "wall_windows": s["wall_windows"],
             }),
             _ => serde_json::Value::Null,
         };
