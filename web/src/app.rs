@@ -736,8 +736,11 @@ impl App {
                 .map_or_else(|| id.to_string(), |s| s.mode.clone())
         };
         let mut runs: Vec<(String, &LiveMap)> = Vec::new();
+        // Each run's session, in the same order.
+        let mut run_ids: Vec<&str> = Vec::new();
         if let Some(id) = &self.selected {
             runs.push((mode_of(id), &self.live));
+            run_ids.push(id);
         }
         if let Some(o) = &self.overlay {
             let mut label = mode_of(&o.id);
@@ -745,6 +748,7 @@ impl App {
                 label = format!("{label}, overlay");
             }
             runs.push((label, &o.live));
+            run_ids.push(&o.id);
         }
         // Where the timeline stands, when it is scrubbed back: a line on
         // every plot.
@@ -889,13 +893,9 @@ impl App {
         );
         // A finished run's headings by the walls, from the session list
         // (the live feed does not carry them).
-        let ids = self
-            .selected
-            .iter()
-            .chain(self.overlay.iter().map(|o| &o.id));
         let walls: Vec<(&String, Vec<[f64; 2]>)> = runs
             .iter()
-            .zip(ids)
+            .zip(&run_ids)
             .filter_map(|((label, l), id)| {
                 let row = self.sessions.iter().find(|s| s.id == *id)?;
                 let series = l.wall_series(&row.progress.as_ref()?.wall_windows);

@@ -89,7 +89,7 @@ pub struct WallHeading {
     pub spread_deg: f64,
 }
 
-/// One time window of [`wall_windows`].
+/// One time window of [`wall_heading_with_windows`].
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct WallWindow {
     /// Its start, seconds after the first scan placed.
@@ -226,17 +226,9 @@ pub fn wall_heading(
     wall_heading_with_windows(walls, pose, cfg).map(|(heading, _)| heading)
 }
 
-/// The windows behind [`wall_heading`]'s figure, in time order, those with
-/// walls in the band: where a map's headings turn, without a reference.
-pub fn wall_windows(
-    walls: &[(i64, Vec<Wall>)],
-    pose: impl Fn(i64) -> Option<Rigid2>,
-    cfg: &WallConfig,
-) -> Vec<WallWindow> {
-    wall_heading_with_windows(walls, pose, cfg).map_or_else(Vec::new, |(_, windows)| windows)
-}
-
-/// [`wall_heading`] and [`wall_windows`] at once.
+/// [`wall_heading`] and the windows behind its figure, in time order,
+/// those with walls in the band: where a map's headings turn, without a
+/// reference.
 pub fn wall_heading_with_windows(
     walls: &[(i64, Vec<Wall>)],
     pose: impl Fn(i64) -> Option<Rigid2>,
@@ -417,7 +409,7 @@ mod tests {
         // The windows say where: the last three turned 1° from the first.
         let cfg = WallConfig::default();
         let pose = |t: i64| twisted.get((t / 1_000_000_000) as usize).copied();
-        let w = wall_windows(&walls_of(&scans().0, &cfg), pose, &cfg);
+        let (_, w) = wall_heading_with_windows(&walls_of(&scans().0, &cfg), pose, &cfg).unwrap();
         let starts: Vec<f64> = w.iter().map(|w| w.start_s).collect();
         assert_eq!(starts, [0.0, 20.0, 40.0, 60.0, 80.0, 100.0]);
         assert!(w.iter().all(|w| w.start_ns == (w.start_s * 1e9) as i64));

@@ -130,10 +130,18 @@ fn consistency(
         .collect();
     let wall_config = WallConfig::default();
     let scan_walls = walls::walls_of(&scans, &wall_config);
+    // Each trajectory's figure and the windows behind it, in one pass.
+    let (estimate_walls, estimate_windows) =
+        walls::wall_heading_with_windows(&scan_walls, at_estimate, &wall_config).unzip();
+    let (reference_walls, reference_windows) = reference
+        .and_then(|_| walls::wall_heading_with_windows(&scan_walls, at_reference, &wall_config))
+        .unzip();
     if let Some(out) = walls_out {
-        let estimate = walls::wall_windows(&scan_walls, at_estimate, &wall_config);
-        let reference = walls::wall_windows(&scan_walls, at_reference, &wall_config);
-        write_wall_windows(out, &estimate, &reference)?;
+        write_wall_windows(
+            out,
+            &estimate_windows.unwrap_or_default(),
+            &reference_windows.unwrap_or_default(),
+        )?;
     }
     Ok(Consistency {
         with_reference: reference.is_some(),
@@ -145,9 +153,8 @@ fn consistency(
         },
         walls: Scored {
             scans: scans.len(),
-            estimate: walls::wall_heading(&scan_walls, at_estimate, &wall_config),
-            reference: reference
-                .and_then(|_| walls::wall_heading(&scan_walls, at_reference, &wall_config)),
+            estimate: estimate_walls,
+            reference: reference_walls,
         },
     })
 }
@@ -366,14 +373,13 @@ fn write_wall_windows(
 ) -> anyhow::Result<()> {
     use std::collections::BTreeMap;
     use std::fmt::Write;
-    // Keyed by the window's start in ms: both come from the same index.
-    let key = |w: &WallWindow| (w.start_s * 1e3).round() as i64;
+    // Keyed by the window's start stamp: both count from the same scan.
     let mut rows: BTreeMap<i64, (Option<&WallWindow>, Option<&WallWindow>)> = BTreeMap::new();
     for w in estimate {
-        rows.entry(key(w)).or_default().0 = Some(w);
+        rows.entry(w.start_ns).or_default().0 = Some(w);
     }
     for w in reference {
-        rows.entry(key(w)).or_default().1 = Some(w);
+        rows.entry(w.start_ns).or_default().1 = Some(w);
     }
     let mut text = String::from("# start_s wall_m offset_deg ref_wall_m ref_offset_deg\n");
     let cells = |w: &Option<&WallWindow>| {
@@ -381,8 +387,11 @@ fn write_wall_windows(
             format!("{:.2} {:.4}", w.wall_m, w.offset_deg)
         })
     };
-    for (&ms, (e, r)) in &rows {
-        let _ = writeln!(text, "{:.1} {} {}", ms as f64 * 1e-3, cells(e), cells(r));
+    for (e, r) in rows.values() {
+        let Some(start_s) = e.or(*r).map(|w| w.start_s) else {
+            continue;
+        };
+        let _ = writeln!(text, "{start_s:.1} {} {}", cells(e), cells(r));
     }
     std::fs::write(out, text).with_context(|| format!("cannot write {}", out.display()))
 }
