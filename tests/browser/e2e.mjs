@@ -151,6 +151,10 @@ try {
   // It comes over the diagnostics feed: none of its map.
   assert.equal(s.overlay.submaps, 0, 'the overlay run sends no submaps');
   console.log(`overlay: ${s.overlay.scans} scans, ${s.overlay.filter_points} filter updates of the improved run`);
+  // Both finished runs' wall windows, which the polled list leaves out,
+  // fetched for the walls plot: the sample's 300 s give over five.
+  s = await waitForState(page, (s) => s.wall_windows[id] > 5 && s.wall_windows[improved] > 5, 'the wall windows', 10000);
+  console.log(`wall windows: ${s.wall_windows[id]} baseline, ${s.wall_windows[improved]} improved`);
   await page.screenshot({ path: join(artifacts, 'diagnostics-overlay.png') });
 
   // Scrub the timeline back to about half way: the map shows the run as it

@@ -166,8 +166,13 @@ def test_upload_streams_into_the_engine_and_results_match_the_cli(server, mapwri
     assert s["progress"]["wall_heading_deg"] == walls["spread_deg"]
     # The windows behind the figure, for the web app's plot: one per
     # window counted, in time order, as `run` wrote them.
+    # The polled list leaves them out (a few KiB a run); the session has them.
     windows = json.loads((out / "summary.json").read_text())["wall_windows"]
-    assert s["progress"]["wall_windows"] == s["summary"]["wall_windows"] == windows
+    assert s["summary"]["wall_windows"] == windows
+    listed = [r for r in server.json("GET", "/api/sessions")[1]["sessions"] if r["id"] == sid]
+    assert len(listed) == 1 and "wall_windows" not in listed[0]["summary"], listed
+    assert "wall_windows" not in listed[0]["progress"]
+    assert {**listed[0]["summary"], "wall_windows": windows} == s["summary"]
     assert len(windows) == walls["windows"] > 5
     assert all(a["start_ns"] < b["start_ns"] for a, b in zip(windows, windows[1:]))
     total = sum(w["wall_m"] for w in windows)

@@ -6,7 +6,9 @@ use egui::{Color32, Rect};
 use egui_plot::{HLine, Legend, Line, LineStyle, Plot, PlotPoints, PlotUi, VLine};
 
 use crate::map_view::{Drawn, MapView};
-use crate::model::{LiveMap, SessionRow, sibling};
+use std::collections::HashMap;
+
+use crate::model::{LiveMap, SessionRow, WallWindow, sibling};
 
 /// A panel's frame without its fill: the canvas's clear colour is the
 /// panels' background. On a software rasteriser (WebGL2 on SwiftShader)
@@ -21,6 +23,8 @@ fn unfilled_panel(style: &egui::Style) -> egui::Frame {
 pub enum Incoming {
     /// The session list.
     Sessions(Vec<SessionRow>),
+    /// One session, in full.
+    Session(Box<SessionRow>),
     /// A live-view frame of the selected session.
     Frame(Vec<u8>),
     /// A live-view frame of the session overlaid on the diagnostics.
@@ -48,6 +52,8 @@ pub struct UploadStatus {
 pub trait Backend {
     /// Asks for the session list.
     fn fetch_sessions(&mut self);
+    /// Asks for one session in full (with what the list leaves out).
+    fn fetch_session(&mut self, id: &str);
     /// Opens the live view of a session (closing any other).
     fn open_live(&mut self, id: &str);
     /// Opens the diagnostics feed of the session overlaid on the plots
@@ -250,6 +256,10 @@ pub struct App {
     overlay_auto: bool,
     /// The timeline's slider is in log seconds, not nodes.
     scrub_by_time: bool,
+    /// Finished runs' wall-heading windows by session, fetched once each
+    /// for the diagnostics (the polled list leaves them out); `None` while
+    /// the fetch is under way.
+    wall_windows: HashMap<String, Option<Vec<WallWindow>>>,
 }
 
 impl App {
@@ -275,6 +285,7 @@ impl App {
             overlay: None,
             overlay_auto: true,
             scrub_by_time: false,
+            wall_windows: HashMap::new(),
         };
         if let Some(id) = session {
             app.select(id);
@@ -338,7 +349,19 @@ impl App {
                     {
                         self.set_overlay(None);
                     }
+                    // A run rerun or deleted has other windows, or none.
+                    self.wall_windows
+                        .retain(|id, _| rows.iter().any(|r| &r.id == id && r.state == "finished"));
                     self.sessions = rows;
+                }
+                Incoming::Session(row) => {
+                    let SessionRow {
+                        id, state, summary, ..
+                    } = *row;
+                    if state == "finished" {
+                        let windows = summary.map(|s| s.wall_windows).unwrap_or_default();
+                        self.wall_windows.insert(id, Some(windows));
+                    }
                 }
                 Incoming::Frame(bytes) => self.live.apply_bytes(&bytes),
                 Incoming::OverlayFrame(bytes) => {
@@ -347,6 +370,28 @@ impl App {
                     }
                 }
                 Incoming::Error(e) => self.error = Some(e),
+            }
+        }
+    }
+
+    /// With the diagnostics open, asks once for the wall windows of each
+    /// plotted run that has finished.
+    fn fetch_wall_windows(&mut self) {
+        if !self.show_diagnostics {
+            return;
+        }
+        let plotted = [
+            self.selected.clone(),
+            self.overlay.as_ref().map(|o| o.id.clone()),
+        ];
+        for id in plotted.into_iter().flatten() {
+            let finished = self
+                .sessions
+                .iter()
+                .any(|s| s.id == id && s.state == "finished");
+            if finished && !self.wall_windows.contains_key(&id) {
+                self.backend.fetch_session(&id);
+                self.wall_windows.insert(id, None);
             }
         }
     }
@@ -380,6 +425,10 @@ impl App {
             "upload": self.backend.upload(),
             "error": self.error,
             "timeline_cursor_s": self.timeline_cursor_s(),
+            // Wall windows received, by session.
+            "wall_windows": self.wall_windows.iter()
+                .filter_map(|(id, w)| Some((id.clone(), w.as_ref()?.len())))
+                .collect::<HashMap<_, _>>(),
             "rects": self.rects,
         })
         .to_string()
@@ -416,6 +465,7 @@ impl App {
         }
         self.receive();
         self.follow_sibling();
+        self.fetch_wall_windows();
         // A finished upload opens its session, once.
         if let Some(id) = self.backend.upload().and_then(|u| u.id)
             && self.opened_upload.as_deref() != Some(id.as_str())
@@ -891,14 +941,14 @@ impl App {
                 }
             },
         );
-        // A finished run's headings by the walls, from the session list
-        // (the live feed does not carry them).
+        // A finished run's headings by the walls, from its session (the
+        // live feed does not carry them).
         let walls: Vec<(&String, Vec<[f64; 2]>)> = runs
             .iter()
             .zip(&run_ids)
             .filter_map(|((label, l), id)| {
-                let row = self.sessions.iter().find(|s| s.id == *id)?;
-                let series = l.wall_series(&row.progress.as_ref()?.wall_windows);
+                let windows = self.wall_windows.get(*id)?.as_ref()?;
+                let series = l.wall_series(windows);
                 (!series.is_empty()).then_some((label, series))
             })
             .collect();
@@ -993,7 +1043,89 @@ impl App {
 
 #[cfg(test)]
 mod tests {
-    use super::YAxis;
+    use std::cell::RefCell;
+    use std::rc::Rc;
+
+    use super::{App, Backend, Incoming, UploadStatus, YAxis};
+    use crate::model::{SessionRow, Summary, WallWindow};
+
+    /// Records the sessions asked for; hands out what a test queued.
+    #[derive(Default)]
+    struct Fake {
+        asked: Rc<RefCell<Vec<String>>>,
+        inbox: Rc<RefCell<Vec<Incoming>>>,
+    }
+
+    impl Backend for Fake {
+        fn fetch_sessions(&mut self) {}
+        fn fetch_session(&mut self, id: &str) {
+            self.asked.borrow_mut().push(id.to_string());
+        }
+        fn open_live(&mut self, _: &str) {}
+        fn open_overlay(&mut self, _: Option<&str>) {}
+        fn pick_and_upload(&mut self, _: &str) {}
+        fn delete(&mut self, _: &str) {}
+        fn rerun(&mut self, _: &str) {}
+        fn poll(&mut self) -> Vec<Incoming> {
+            std::mem::take(&mut *self.inbox.borrow_mut())
+        }
+        fn upload(&self) -> Option<UploadStatus> {
+            None
+        }
+        fn set_location(&mut self, _: Option<&str>) {}
+        fn now_s(&self) -> f64 {
+            0.0
+        }
+        fn continuous(&self) -> bool {
+            false
+        }
+        fn publish_state(&mut self, _: String) {}
+    }
+
+    #[test]
+    fn a_finished_runs_wall_windows_are_fetched_once_and_forgotten_on_a_rerun() {
+        let fake = Fake::default();
+        let (asked, inbox) = (fake.asked.clone(), fake.inbox.clone());
+        let mut app = App::new(Box::new(fake), Some("a".into()));
+        let row = |state: &str| SessionRow {
+            id: "a".into(),
+            state: state.into(),
+            ..Default::default()
+        };
+        let step = |app: &mut App, msg: Incoming| {
+            inbox.borrow_mut().push(msg);
+            app.receive();
+            app.fetch_wall_windows();
+        };
+        // Closed diagnostics ask for nothing; a running session has none.
+        step(&mut app, Incoming::Sessions(vec![row("finished")]));
+        app.show_diagnostics = true;
+        step(&mut app, Incoming::Sessions(vec![row("running")]));
+        assert!(asked.borrow().is_empty());
+        // Finished: asked for once, however often the list comes.
+        step(&mut app, Incoming::Sessions(vec![row("finished")]));
+        step(&mut app, Incoming::Sessions(vec![row("finished")]));
+        assert_eq!(*asked.borrow(), ["a"]);
+        let window = WallWindow {
+            start_ns: 5,
+            offset_deg: 0.25,
+        };
+        let full = SessionRow {
+            summary: Some(Summary {
+                wall_windows: vec![window],
+            }),
+            ..row("finished")
+        };
+        step(&mut app, Incoming::Session(Box::new(full)));
+        assert_eq!(app.wall_windows["a"], Some(vec![window]));
+        step(&mut app, Incoming::Sessions(vec![row("finished")]));
+        assert_eq!(asked.borrow().len(), 1);
+        // Rerun: the old windows go; finished again, asked for again.
+        step(&mut app, Incoming::Sessions(vec![row("running")]));
+        assert!(app.wall_windows.is_empty());
+        step(&mut app, Incoming::Sessions(vec![row("finished")]));
+        assert_eq!(*asked.borrow(), ["a", "a"]);
+    }
 
     #[test]
     fn a_decades_axis_plots_log10_and_drops_what_has_no_logarithm() {

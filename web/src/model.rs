@@ -13,7 +13,8 @@ pub struct SessionList {
     pub sessions: Vec<SessionRow>,
 }
 
-/// A session as `GET /api/sessions` lists it.
+/// A session as `GET /api/sessions` lists it (or `GET /api/sessions/{id}`
+/// shows it).
 #[derive(Debug, Clone, Default, PartialEq, serde::Deserialize)]
 pub struct SessionRow {
     /// 16 hex digits.
@@ -30,6 +31,9 @@ pub struct SessionRow {
     /// Where the run is.
     #[serde(default)]
     pub progress: Option<Progress>,
+    /// A finished run's summary.
+    #[serde(default)]
+    pub summary: Option<Summary>,
     /// The last run was stored by an older server: its map shows once it
     /// is rerun.
     #[serde(default)]
@@ -87,8 +91,14 @@ pub struct Progress {
     /// A finished run's wall-heading spread, degrees (lower is straighter).
     #[serde(default)]
     pub wall_heading_deg: Option<f64>,
-    /// The time windows behind that spread (none while running, or from
-    /// a server that does not send them).
+}
+
+/// What the app reads of a finished run's summary.
+#[derive(Debug, Clone, Default, PartialEq, serde::Deserialize)]
+pub struct Summary {
+    /// The time windows behind the wall-heading spread: only
+    /// `GET /api/sessions/{id}` sends them (the list leaves them out), and
+    /// a run stored by an older server has none.
     #[serde(default, deserialize_with = "null_as_empty")]
     pub wall_windows: Vec<WallWindow>,
 }
@@ -513,15 +523,17 @@ mod tests {
 
     #[test]
     fn a_row_carries_the_scan_latency_map_entropy_wall_heading_and_a_stale_snapshot_flag() {
-        // As the server lists sessions: fields the app does not show are
-        // ignored, a missing or null estimate is none.
+        // As the server shows sessions (with the windows, as one session's
+        // GET does): fields the app does not show are ignored, a missing or
+        // null estimate is none.
         let json = r#"{"sessions":[{"id":"a","name":"aces","mode":"baseline",
-            "state":"finished","summary":{"scans":7374},"progress":{"percent":100.0,
-            "scans":7374,"scan_latency_s":0.06,"map_entropy":-2.386,"wall_heading_deg":0.255,
+            "state":"finished","summary":{"scans":7374,
             "wall_windows":[{"start_s":0.0,"start_ns":5,"wall_m":3.5,"offset_deg":0.25},
-            {"start_s":20.0,"start_ns":20000000005,"wall_m":1.0,"offset_deg":-0.5}]}},
+            {"start_s":20.0,"start_ns":20000000005,"wall_m":1.0,"offset_deg":-0.5}]},
+            "progress":{"percent":100.0,
+            "scans":7374,"scan_latency_s":0.06,"map_entropy":-2.386,"wall_heading_deg":0.255}},
             {"id":"b","name":"bag","mode":"baseline","state":"finished",
-            "progress":{"scans":9,"scan_latency_s":null,"wall_windows":null}},
+            "summary":{"wall_windows":null},"progress":{"scans":9,"scan_latency_s":null}},
             {"id":"c","name":"old","mode":"baseline","state":"finished",
             "progress":{"scans":9},"stale_snapshot":true}]}"#;
         let list: SessionList = serde_json::from_str(json).unwrap();
@@ -546,9 +558,9 @@ mod tests {
             .sessions
             .iter()
             .map(|s| {
-                s.progress
+                s.summary
                     .as_ref()
-                    .map_or_else(Vec::new, |p| p.wall_windows.clone())
+                    .map_or_else(Vec::new, |s| s.wall_windows.clone())
             })
             .collect();
         let first = [

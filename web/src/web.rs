@@ -10,7 +10,7 @@ use wasm_bindgen::prelude::*;
 
 use crate::app::{App, Backend, Incoming, UploadStatus};
 use crate::gpu_layers::GpuLayers;
-use crate::model::SessionList;
+use crate::model::{SessionList, SessionRow};
 
 thread_local! {
     static STATE: RefCell<String> = const { RefCell::new(String::new()) };
@@ -122,6 +122,23 @@ impl Backend for WebBackend {
             };
             Self::push(&inbox, msg);
             *busy.lock().unwrap_or_else(|p| p.into_inner()) = false;
+            ctx.request_repaint();
+        });
+    }
+
+    fn fetch_session(&mut self, id: &str) {
+        let (inbox, ctx) = (self.inbox.clone(), self.ctx.clone());
+        let url = format!("/api/sessions/{id}");
+        ehttp::fetch(ehttp::Request::get(url), move |r| {
+            let msg = match r {
+                Ok(r) if r.ok => match serde_json::from_slice::<SessionRow>(&r.bytes) {
+                    Ok(row) => Incoming::Session(Box::new(row)),
+                    Err(e) => Incoming::Error(format!("session: {e}")),
+                },
+                Ok(r) => Incoming::Error(format!("session: HTTP {}", r.status)),
+                Err(e) => Incoming::Error(format!("session: {e}")),
+            };
+            Self::push(&inbox, msg);
             ctx.request_repaint();
         });
     }

@@ -169,9 +169,15 @@ pub async fn create(
     Ok((StatusCode::CREATED, Json(json!({ "id": id }))))
 }
 
-fn session_json(app: &App, row: super::store::SessionRow) -> serde_json::Value {
+/// A session as the API shows it. `listed`: as a row of the list, which
+/// clients poll every second, so without the summary's `wall_windows` (a few
+/// KiB a run); `GET /api/sessions/{id}` has them.
+fn session_json(app: &App, row: super::store::SessionRow, listed: bool) -> serde_json::Value {
     let progress = app.jobs.progress(&row.id);
     let mut v = serde_json::to_value(&row).unwrap_or_default();
+    if listed && let Some(summary) = v.get_mut("summary").and_then(|s| s.as_object_mut()) {
+        summary.remove("wall_windows");
+    }
     if let Some(obj) = v.as_object_mut() {
         let progress = match (&progress, &row.summary, row.state) {
             (Some(p), _, _) => serde_json::to_value(p).unwrap_or_default(),
@@ -185,7 +191,6 @@ fn session_json(app: &App, row: super::store::SessionRow) -> serde_json::Value {
                 "scan_latency_s": s["scan_latency"]["lag_s"],
                 "map_entropy": s["map_entropy"]["mean_entropy"],
                 "wall_heading_deg": s["wall_heading"]["spread_deg"],
-                "wall_windows": s["wall_windows"],
             }),
             _ => serde_json::Value::Null,
         };
@@ -206,7 +211,10 @@ pub async fn list(
 ) -> ApiResult<Json<serde_json::Value>> {
     authorize(&app, &headers, false)?;
     let rows = app.store.list()?;
-    let sessions: Vec<_> = rows.into_iter().map(|r| session_json(&app, r)).collect();
+    let sessions: Vec<_> = rows
+        .into_iter()
+        .map(|r| session_json(&app, r, true))
+        .collect();
     Ok(Json(json!({ "sessions": sessions })))
 }
 
@@ -218,7 +226,7 @@ pub async fn get(
 ) -> ApiResult<Json<serde_json::Value>> {
     authorize(&app, &headers, false)?;
     let row = session_row(&app, checked_id(&id)?)?;
-    Ok(Json(session_json(&app, row)))
+    Ok(Json(session_json(&app, row, false)))
 }
 
 pub(super) fn session_config(app: &App, id: &str) -> ApiResult<SlamConfig> {
