@@ -37,7 +37,8 @@ pub enum Resampling {
     /// Systematic (low-variance) resampling by weight, duplicates merged.
     #[default]
     Systematic,
-    /// The `target_points` heaviest centroids.
+    /// The `target_points` heaviest centroids; of those tied at the cut,
+    /// evenly spaced ones in beam order.
     TopK,
     /// Geometric-stability (covariance) sampling, Gelfand et al. 2003:
     /// centroids chosen so that the pose's translation and rotation stay
@@ -447,14 +448,35 @@ fn stable(
     out
 }
 
-/// The `k` heaviest of `candidates`, ascending by index (ties keep the
-/// earlier index).
+/// The `k` heaviest of `candidates` (ascending by index), ties at the cut
+/// taken evenly spaced among themselves: with every weight equal (the
+/// weighting terms off) that spreads the points over the scan instead of
+/// keeping its first `k` in beam order.
 fn heaviest(candidates: &[usize], weights: &[f64], k: usize) -> Vec<usize> {
-    let mut by_weight = candidates.to_vec();
-    by_weight.sort_by(|&a, &b| weights[b].total_cmp(&weights[a]).then(a.cmp(&b)));
-    by_weight.truncate(k);
-    by_weight.sort_unstable();
-    by_weight
+    if candidates.len() <= k {
+        return candidates.to_vec();
+    }
+    let mut by_weight: Vec<f64> = candidates.iter().map(|&i| weights[i]).collect();
+    by_weight.sort_by(|a, b| b.total_cmp(a));
+    let cut = by_weight[k.saturating_sub(1)];
+    let mut kept: Vec<usize> = candidates
+        .iter()
+        .copied()
+        .filter(|&i| weights[i] > cut)
+        .collect();
+    let mut tied: Vec<usize> = candidates
+        .iter()
+        .copied()
+        .filter(|&i| weights[i] == cut)
+        .collect();
+    // In index order whatever order the candidates came in (a hash map's,
+    // for the spatial screening); `need` ≤ `tied.len()`, so the middles of
+    // `need` equal parts are distinct.
+    tied.sort_unstable();
+    let need = k - kept.len();
+    kept.extend((0..need).map(|j| tied[(2 * j + 1) * tied.len() / (2 * need)]));
+    kept.sort_unstable();
+    kept
 }
 
 /// The heaviest of `candidates` in each voxel of the coarsest edge that
@@ -691,6 +713,36 @@ mod tests {
             a <= 12 && b >= 36,
             "end-wall centroids kept: {a} systematic, {b} stable"
         );
+    }
+
+    #[test]
+    fn top_k_keeps_the_heaviest_and_spreads_its_ties() {
+        // Weights 2 on every 50th of 300 centroids, 1 elsewhere: the six
+        // heavy ones are kept, and the 54 lighter ones needed for 60 are
+        // spread over the rest, not the first 54 in beam order.
+        let weights: Vec<f64> = (0..300)
+            .map(|i| if i % 50 == 7 { 2.0 } else { 1.0 })
+            .collect();
+        let all: Vec<usize> = (0..300).collect();
+        let kept = heaviest(&all, &weights, 60);
+        assert_eq!(kept.len(), 60);
+        assert!(kept.windows(2).all(|w| w[0] < w[1]), "ascending, distinct");
+        assert!((0..6).all(|h| kept.contains(&(50 * h + 7))));
+        let gaps: Vec<usize> = kept.windows(2).map(|w| w[1] - w[0]).collect();
+        assert!(gaps.iter().all(|&g| g <= 6), "{gaps:?}");
+        assert!(
+            kept[0] <= 6 && kept[59] >= 293,
+            "{} … {}",
+            kept[0],
+            kept[59]
+        );
+        // All alike: evenly spaced; fewer than k: all of them.
+        let alike = heaviest(&all, &vec![1.0; 300], 100);
+        assert!(
+            alike.iter().enumerate().all(|(j, &i)| i == 3 * j + 1),
+            "{alike:?}"
+        );
+        assert_eq!(heaviest(&all[..40], &weights, 60), all[..40]);
     }
 
     #[test]
