@@ -34,8 +34,9 @@ pub struct Args {
     pub errors: Option<PathBuf>,
     /// The log the trajectory was computed from: also score how crisp the
     /// map its scans make at the trajectory's poses is (mean map entropy,
-    /// lower is crisper); with --reference, at the reference's poses too,
-    /// on the same scans. The scans are read as the run read them: the
+    /// lower is crisper); with --reference, only on the scans the reference
+    /// has a pose for (a GMapping log may hold a fifth of them), at both
+    /// trajectories' poses. The scans are read as the run read them: the
     /// scan stream and range filter of --config (the `config.toml` a run
     /// writes next to its results), else the defaults (the first scan
     /// stream). Also: how straight the trajectory's headings are by the
@@ -193,7 +194,8 @@ fn print_consistency(c: &Consistency) {
         })
     };
     println!(
-        "wall heading spread (lower is straighter): estimate {}",
+        "wall heading spread over {} scans (lower is straighter): estimate {}",
+        w.scans,
         show(&w.estimate)
     );
     if c.with_reference {
