@@ -165,9 +165,10 @@ pub fn run_variants(
     // After the runs, so that the scans held here count in no run's peak RSS.
     // The scans the runs matched: the config's stream and range filter.
     let scans = super::run_scans(super::open_log(log)?, base)?;
+    let segments = super::run_wall_segments(&scans);
     for (row, scored) in rows.iter_mut().zip(&trajectories) {
         row.map_entropy = super::run_entropy(&scans, scored);
-        row.wall_heading = super::run_walls(&scans, scored).map(|(heading, _)| heading);
+        row.wall_heading = super::run_walls(&segments, scored).map(|(heading, _)| heading);
     }
     Ok(rows)
 }

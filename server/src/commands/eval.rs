@@ -129,13 +129,13 @@ fn consistency(
             at_estimate(*t).is_some() && (reference.is_none() || at_reference(*t).is_some())
         })
         .collect();
-    let wall_config = WallConfig::default();
-    let scan_walls = walls::walls_of(&scans, &wall_config);
+    let segments = super::run_wall_segments(&scans);
     // Each trajectory's figure and the windows behind it, in one pass.
-    let (estimate_walls, estimate_windows) =
-        walls::wall_heading_with_windows(&scan_walls, at_estimate, &wall_config).unzip();
+    let (estimate_walls, estimate_windows) = super::run_walls(&segments, estimate).unzip();
     let (reference_walls, reference_windows) = reference
-        .and_then(|_| walls::wall_heading_with_windows(&scan_walls, at_reference, &wall_config))
+        .and_then(|_| {
+            walls::wall_heading_with_windows(&segments, at_reference, &WallConfig::default())
+        })
         .unzip();
     if let Some(out) = walls_out {
         write_wall_windows(

@@ -15,7 +15,7 @@ use std::path::Path;
 use anyhow::Context;
 use mapwright_engine::eval::Trajectory;
 use mapwright_engine::eval::consistency::{self, EntropyConfig, MapEntropy, StampedPoints};
-use mapwright_engine::eval::walls::{self, WallConfig, WallHeading, WallWindow};
+use mapwright_engine::eval::walls::{self, Wall, WallConfig, WallHeading, WallWindow};
 use mapwright_engine::eval::{relations, trajectory};
 use mapwright_engine::logs::{self, LogError, LogReader};
 use mapwright_engine::slam::SlamConfig;
@@ -39,18 +39,24 @@ pub fn run_entropy(scans: &[StampedPoints], trajectory: &Trajectory) -> Option<M
     )
 }
 
+/// The straight walls of each of `scans`, in its sensor's frame: fitted once
+/// and scored at any number of trajectories ([`run_walls`]).
+pub fn run_wall_segments(scans: &[StampedPoints]) -> Vec<(i64, Vec<Wall>)> {
+    walls::walls_of(scans, &WallConfig::default())
+}
+
 /// How straight a run's headings are by the building's walls: the
-/// wall-heading spread of `scans` placed at its `trajectory`, and the time
-/// windows behind it, as `run`'s summary and `compare` give them.
+/// wall-heading spread of the scans' `segments` ([`run_wall_segments`])
+/// placed at its `trajectory`, and the time windows behind it, as `run`'s
+/// summary and `compare` give them.
 pub fn run_walls(
-    scans: &[StampedPoints],
+    segments: &[(i64, Vec<Wall>)],
     trajectory: &Trajectory,
 ) -> Option<(WallHeading, Vec<WallWindow>)> {
-    let cfg = WallConfig::default();
     walls::wall_heading_with_windows(
-        &walls::walls_of(scans, &cfg),
+        segments,
         |t| trajectory::pose_at(trajectory, t),
-        &cfg,
+        &WallConfig::default(),
     )
 }
 

@@ -331,7 +331,8 @@ pub fn map_log(
         match rescan().and_then(|reader| Ok(super::run_scans(reader, config)?)) {
             Ok(scans) => {
                 summary.map_entropy = super::run_entropy(&scans, &scored);
-                if let Some((heading, windows)) = super::run_walls(&scans, &scored) {
+                let segments = super::run_wall_segments(&scans);
+                if let Some((heading, windows)) = super::run_walls(&segments, &scored) {
                     summary.wall_heading = Some(heading);
                     summary.wall_windows = windows;
                 }
