@@ -470,10 +470,10 @@ fn heaviest(candidates: &[usize], weights: &[f64], k: usize) -> Vec<usize> {
         .filter(|&i| weights[i] == cut)
         .collect();
     // In index order whatever order the candidates came in (a hash map's,
-    // for the spatial screening); `need` ≤ `tied.len()`, so the middles of
-    // `need` equal parts are distinct.
+    // for the spatial screening); `need` ≤ `tied.len()` (less only were a
+    // weight NaN), so the middles of `need` equal parts are distinct.
     tied.sort_unstable();
-    let need = k - kept.len();
+    let need = (k - kept.len()).min(tied.len());
     kept.extend((0..need).map(|j| tied[(2 * j + 1) * tied.len() / (2 * need)]));
     kept.sort_unstable();
     kept
