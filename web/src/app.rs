@@ -221,9 +221,12 @@ impl App {
                     {
                         self.set_overlay(None);
                     }
-                    // A run rerun or deleted has other windows, or none.
-                    self.wall_windows
-                        .retain(|id, _| rows.iter().any(|r| &r.id == id && r.state == "finished"));
+                    // A run rerun or deleted has other windows, or none; a
+                    // fetch not answered by the next list (it failed) is
+                    // asked for again.
+                    self.wall_windows.retain(|id, w| {
+                        w.is_some() && rows.iter().any(|r| &r.id == id && r.state == "finished")
+                    });
                     self.sessions = rows;
                 }
                 Incoming::Session(row) => {
@@ -670,7 +673,7 @@ mod tests {
     }
 
     #[test]
-    fn a_finished_runs_wall_windows_are_fetched_once_and_forgotten_on_a_rerun() {
+    fn a_finished_runs_wall_windows_are_fetched_once_retried_and_forgotten_on_a_rerun() {
         let fake = Fake::default();
         let (asked, inbox) = (fake.asked.clone(), fake.inbox.clone());
         let mut app = App::new(Box::new(fake), Some("a".into()));
@@ -689,10 +692,13 @@ mod tests {
         app.show_diagnostics = true;
         step(&mut app, Incoming::Sessions(vec![row("running")]));
         assert!(asked.borrow().is_empty());
-        // Finished: asked for once, however often the list comes.
+        // Finished: asked for once, however many frames pass.
         step(&mut app, Incoming::Sessions(vec![row("finished")]));
-        step(&mut app, Incoming::Sessions(vec![row("finished")]));
+        app.fetch_wall_windows();
         assert_eq!(*asked.borrow(), ["a"]);
+        // Unanswered by the next list (the fetch failed): asked again.
+        step(&mut app, Incoming::Sessions(vec![row("finished")]));
+        assert_eq!(*asked.borrow(), ["a", "a"]);
         let window = WallWindow {
             start_ns: 5,
             offset_deg: 0.25,
@@ -706,11 +712,11 @@ mod tests {
         step(&mut app, Incoming::Session(Box::new(full)));
         assert_eq!(app.wall_windows["a"], Some(vec![window]));
         step(&mut app, Incoming::Sessions(vec![row("finished")]));
-        assert_eq!(asked.borrow().len(), 1);
+        assert_eq!(asked.borrow().len(), 2, "answered: not asked again");
         // Rerun: the old windows go; finished again, asked for again.
         step(&mut app, Incoming::Sessions(vec![row("running")]));
         assert!(app.wall_windows.is_empty());
         step(&mut app, Incoming::Sessions(vec![row("finished")]));
-        assert_eq!(*asked.borrow(), ["a", "a"]);
+        assert_eq!(*asked.borrow(), ["a", "a", "a"]);
     }
 }
