@@ -11,8 +11,14 @@ angles there. That departure is the same for every trajectory scored on the
 same scans, so comparing trajectories by it is fair; where a map is twisted
 (its regions turned against each other), its per-window figures spread more.
 
-Segments: windows of 11 consecutive returns under 12 m whose points lie
-within 1 cm of a line at least 0.3 m long. Only the scans every trajectory
+Segments: windows of 11 consecutive beams, each a return under 12 m, whose
+points lie within 1 cm of a line at least 0.3 m long. `mapwright eval`
+and a run's summary window the scan's returns instead (a beam with no
+return, or beyond 30 m, leaves the scan, so a window may span it; see
+test_consistency.wall_figure): on mit-csail, whose near walls have
+no-return beams, its first 20 s window holds 1066 m of wall against 1008
+m here, and the baseline's spread reads 0.199° against 0.196°; on the
+aces sample's run, 0.443° against 0.432°. Only the scans every trajectory
 holds are scored, each trajectory in its own frame (its own main wall
 direction); walls of a wing built at another angle are not scored. Beam angles as the engine's CARMEN reader reads FLASER lines: an
 odd count spans 180° end to end, an even one from −90° in steps of 180°/n.
