@@ -165,8 +165,8 @@ def test_upload_streams_into_the_engine_and_results_match_the_cli(server, mapwri
     assert w["scans"] == walls["scans"] == 1852 and abs(w["spread_deg"] - walls["spread_deg"]) < 1e-6, (w, walls)
     assert s["progress"]["wall_heading_deg"] == walls["spread_deg"]
     # The windows behind the figure, for the web app's plot: one per
-    # window counted, in time order, as `run` wrote them.
-    # The polled list leaves them out (a few KiB a run); the session has them.
+    # window counted, in time order, as `run` wrote them. The session has
+    # them; the polled list leaves them out (a few KiB a run).
     windows = json.loads((out / "summary.json").read_text())["wall_windows"]
     assert s["summary"]["wall_windows"] == windows
     listed = [r for r in server.json("GET", "/api/sessions")[1]["sessions"] if r["id"] == sid]

@@ -99,7 +99,7 @@ pub struct Summary {
     /// The time windows behind the wall-heading spread: only
     /// `GET /api/sessions/{id}` sends them (the list leaves them out), and
     /// a run stored by an older server has none.
-    #[serde(default, deserialize_with = "null_as_empty")]
+    #[serde(default)]
     pub wall_windows: Vec<WallWindow>,
 }
 
@@ -110,17 +110,6 @@ pub struct WallWindow {
     pub start_ns: i64,
     /// The mean offset of its walls from the map's main direction, degrees.
     pub offset_deg: f64,
-}
-
-/// A missing or `null` list as an empty one (a summary without the field
-/// gives `null` through the server's JSON).
-fn null_as_empty<'de, D, T>(d: D) -> Result<Vec<T>, D::Error>
-where
-    D: serde::Deserializer<'de>,
-    T: serde::Deserialize<'de>,
-{
-    use serde::Deserialize;
-    Ok(Option::<Vec<T>>::deserialize(d)?.unwrap_or_default())
 }
 
 /// One submap as last received: geometry, pose and decoded cells.
@@ -533,7 +522,7 @@ mod tests {
             "progress":{"percent":100.0,
             "scans":7374,"scan_latency_s":0.06,"map_entropy":-2.386,"wall_heading_deg":0.255}},
             {"id":"b","name":"bag","mode":"baseline","state":"finished",
-            "summary":{"wall_windows":null},"progress":{"scans":9,"scan_latency_s":null}},
+            "summary":{"scans":9},"progress":{"scans":9,"scan_latency_s":null}},
             {"id":"c","name":"old","mode":"baseline","state":"finished",
             "progress":{"scans":9},"stale_snapshot":true}]}"#;
         let list: SessionList = serde_json::from_str(json).unwrap();

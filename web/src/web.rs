@@ -83,6 +83,31 @@ impl WebBackend {
         }
     }
 
+    /// GETs `url` and hands its JSON body, parsed, to `into` for the inbox
+    /// (or an error naming `what`); `done` runs once the answer is in.
+    fn get_json<T: serde::de::DeserializeOwned>(
+        &self,
+        url: String,
+        what: &'static str,
+        into: impl FnOnce(T) -> Incoming + Send + 'static,
+        done: impl FnOnce() + Send + 'static,
+    ) {
+        let (inbox, ctx) = (self.inbox.clone(), self.ctx.clone());
+        ehttp::fetch(ehttp::Request::get(url), move |r| {
+            let msg = match r {
+                Ok(r) if r.ok => match serde_json::from_slice::<T>(&r.bytes) {
+                    Ok(value) => into(value),
+                    Err(e) => Incoming::Error(format!("{what}: {e}")),
+                },
+                Ok(r) => Incoming::Error(format!("{what}: HTTP {}", r.status)),
+                Err(e) => Incoming::Error(format!("{what}: {e}")),
+            };
+            Self::push(&inbox, msg);
+            done();
+            ctx.request_repaint();
+        });
+    }
+
     /// A request whose answer only matters through the next session list.
     fn send(&self, method: &str, url: String) {
         let request = ehttp::Request {
@@ -110,37 +135,22 @@ impl Backend for WebBackend {
             }
             *busy = true;
         }
-        let (inbox, busy, ctx) = (self.inbox.clone(), self.fetching.clone(), self.ctx.clone());
-        ehttp::fetch(ehttp::Request::get("/api/sessions"), move |r| {
-            let msg = match r {
-                Ok(r) if r.ok => match serde_json::from_slice::<SessionList>(&r.bytes) {
-                    Ok(list) => Incoming::Sessions(list.sessions),
-                    Err(e) => Incoming::Error(format!("session list: {e}")),
-                },
-                Ok(r) => Incoming::Error(format!("session list: HTTP {}", r.status)),
-                Err(e) => Incoming::Error(format!("session list: {e}")),
-            };
-            Self::push(&inbox, msg);
-            *busy.lock().unwrap_or_else(|p| p.into_inner()) = false;
-            ctx.request_repaint();
-        });
+        let busy = self.fetching.clone();
+        self.get_json(
+            "/api/sessions".into(),
+            "session list",
+            |list: SessionList| Incoming::Sessions(list.sessions),
+            move || *busy.lock().unwrap_or_else(|p| p.into_inner()) = false,
+        );
     }
 
     fn fetch_session(&mut self, id: &str) {
-        let (inbox, ctx) = (self.inbox.clone(), self.ctx.clone());
-        let url = format!("/api/sessions/{id}");
-        ehttp::fetch(ehttp::Request::get(url), move |r| {
-            let msg = match r {
-                Ok(r) if r.ok => match serde_json::from_slice::<SessionRow>(&r.bytes) {
-                    Ok(row) => Incoming::Session(Box::new(row)),
-                    Err(e) => Incoming::Error(format!("session: {e}")),
-                },
-                Ok(r) => Incoming::Error(format!("session: HTTP {}", r.status)),
-                Err(e) => Incoming::Error(format!("session: {e}")),
-            };
-            Self::push(&inbox, msg);
-            ctx.request_repaint();
-        });
+        self.get_json(
+            format!("/api/sessions/{id}"),
+            "session",
+            |row: SessionRow| Incoming::Session(Box::new(row)),
+            || {},
+        );
     }
 
     fn open_live(&mut self, id: &str) {
