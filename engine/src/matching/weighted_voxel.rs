@@ -10,8 +10,11 @@
 //!    (likely noise): one alone in its voxel whose neighbours in beam order
 //!    are further than two voxels or two beam spacings at its range. Both
 //!    terms are off by default (`redundancy_floor` 1, `support_points` 1):
-//!    on the Freiburg logs each cost accuracy (see the defaults), so the
-//!    points are cut by the voxels and the screening alone.
+//!    on the Freiburg logs each cost accuracy (see the defaults). What
+//!    weighs by default is the voxel's point count (to the power ½): a
+//!    centroid stands for the returns averaged into it, so after screening
+//!    the returns share the matching cost much as in the baseline, with
+//!    fewer points.
 //! 4. Screen (24–25): drop centroids whose weight is below a fraction of the
 //!    mean, then resample by weight down to a target count, never below a
 //!    floor that keeps the scan matchable.
@@ -74,6 +77,16 @@ pub struct WeightedVoxelConfig {
     /// default: see [`WeightedVoxelConfig::default`]) supports every voxel
     /// fully.
     pub support_points: usize,
+    /// A centroid's weight is multiplied by its voxel's point count to this
+    /// power. A centroid stands for the returns averaged into it, and the
+    /// baseline's matcher weighs each return alike. The systematic
+    /// screening keeps a centroid lighter than its step with a probability
+    /// proportional to its weight, and the matcher weighs a kept one by
+    /// that weight again, so at ½ (the default: see
+    /// [`WeightedVoxelConfig::default`]) such a centroid's expected share
+    /// of the matching cost is proportional to its count, as its returns'
+    /// share is in the baseline's cost. 0 weighs every centroid alike.
+    pub count_exponent: f64,
     /// How the screened centroids are cut to `target_points`.
     pub resampling: Resampling,
 }
@@ -112,6 +125,14 @@ impl Default for WeightedVoxelConfig {
             // 0.191 and 0.167 m, the baseline's 0.161 m; intel's (2.9–3.1)
             // 0.0752 and 0.0748 m, the baseline's 0.0722 m.
             support_points: 1,
+            // Each centroid weighed by the returns it stands for. Means
+            // over the matcher's translation weights 2.8–3.2, improved
+            // mode, at exponents 0 / 0.25 / 0.5 / 0.75 / 1: mit-csail's
+            // ATE 0.152 / 0.149 / 0.118 / 0.126 / 0.124 m (the baseline
+            // 0.140 m); aces 0.0366 m / 0.335° at 0 and at 0.5 (the
+            // baseline 0.0364 m / 0.335°); intel (2.9–3.1) 0.0722 m at 0,
+            // 0.0706 m at 0.5 (the baseline 0.0696 m).
+            count_exponent: 0.5,
             resampling: Resampling::Systematic,
         }
     }
@@ -133,6 +154,12 @@ impl WeightedVoxelConfig {
             || !(0.0..=1.0).contains(&self.min_relative_weight)
         {
             return Err("redundancy_floor and min_relative_weight must be in [0, 1]".into());
+        }
+        if !(0.0..=2.0).contains(&self.count_exponent) {
+            return Err(format!(
+                "count_exponent must be in [0, 2], is {}",
+                self.count_exponent
+            ));
         }
         if self.support_points == 0 {
             return Err("support_points must be at least 1".into());
@@ -306,7 +333,8 @@ pub fn weighted_voxel_filter(
             let probability =
                 grid.and_then(|g| g.probability(g.limits().cell_of(&(prediction * c))));
             unknown.push(probability.is_none());
-            redundancy(probability, cfg.redundancy_floor) * support
+            let count = (counts[i] as f64).powf(cfg.count_exponent);
+            redundancy(probability, cfg.redundancy_floor) * support * count
         })
         .collect();
     // Normals only for the screening that reads them.
@@ -537,13 +565,79 @@ mod tests {
     use crate::geometry::rigid;
 
     /// The default but for 5 cm voxels, on which the scans below are laid
-    /// out, and the support term on (an isolated voxel at half weight).
+    /// out, the support term on (an isolated voxel at half weight) and
+    /// the point count left out of the weight.
     fn cfg() -> WeightedVoxelConfig {
         WeightedVoxelConfig {
             voxel_size: 0.05,
             support_points: 2,
+            count_exponent: 0.0,
             ..WeightedVoxelConfig::default()
         }
+    }
+
+    /// `per_voxel` returns in each of `voxels` 10 cm voxels along a wall at
+    /// x = `x`, starting at y = `y0`.
+    fn wall(x: f64, y0: f64, voxels: usize, per_voxel: usize) -> Vec<Point2<f64>> {
+        (0..voxels)
+            .flat_map(|v| {
+                (0..per_voxel).map(move |j| {
+                    Point2::new(
+                        x,
+                        y0 + 0.1 * v as f64 + 0.01 + 0.08 * j as f64 / per_voxel as f64,
+                    )
+                })
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_centroid_weighs_its_count_to_the_exponent() {
+        // One voxel of four returns, one of a single return; no screening.
+        let pts = [wall(1.05, 0.0, 1, 4), wall(1.05, 1.0, 1, 1)].concat();
+        for exponent in [0.0, 0.5, 1.0] {
+            let c = WeightedVoxelConfig {
+                count_exponent: exponent,
+                min_relative_weight: 0.0,
+                min_points: 1,
+                ..WeightedVoxelConfig::default()
+            };
+            let (out, _) = weighted_voxel_filter(&pts, None, &Rigid2::identity(), &c);
+            assert_eq!(out.points.len(), 2);
+            let ratio = out.weights[0] / out.weights[1];
+            assert!(
+                (ratio - 4f64.powf(exponent)).abs() < 1e-12,
+                "{exponent}: {ratio}"
+            );
+        }
+    }
+
+    #[test]
+    fn at_half_the_count_screened_centroids_share_the_cost_as_their_returns() {
+        // A near wall of 50 voxels holding 4 returns each and a far one of
+        // 50 holding 1: the near wall has 4 × the far wall's returns. Cut
+        // to 40 centroids, every one lighter than the resampling's step,
+        // the kept near centroids carry about 4 × the far ones' weight at
+        // exponent ½, and as much as the far ones at 0.
+        let pts = [wall(1.05, -5.0, 50, 4), wall(8.05, 0.0, 50, 1)].concat();
+        let near_over_far = |count_exponent: f64| {
+            let c = WeightedVoxelConfig {
+                target_points: 40,
+                min_points: 20,
+                count_exponent,
+                ..WeightedVoxelConfig::default()
+            };
+            let (out, _) = weighted_voxel_filter(&pts, None, &Rigid2::identity(), &c);
+            assert_eq!(out.voxels, 100);
+            let (mut near, mut far) = (0.0, 0.0);
+            for (p, w) in out.points.iter().zip(&out.weights) {
+                *if p.x < 2.0 { &mut near } else { &mut far } += w;
+            }
+            near / far
+        };
+        let (half, none) = (near_over_far(0.5), near_over_far(0.0));
+        assert!((half - 4.0).abs() < 0.4, "{half}");
+        assert!((none - 1.0).abs() < 0.1, "{none}");
     }
 
     /// Cut to `target_points` (floor `min_points`), every voxel fully
