@@ -3,7 +3,7 @@
 // headless Chromium (WebGL2 on SwiftShader, no GPU), read the app's state
 // through its test hook, and count pixels of a screenshot.
 import { spawn } from 'node:child_process';
-import { mkdtempSync } from 'node:fs';
+import { mkdtempSync, rmSync } from 'node:fs';
 import { tmpdir } from 'node:os';
 import { join } from 'node:path';
 import { chromium } from 'playwright-core';
@@ -15,8 +15,11 @@ export async function startServer({ bin = process.env.MAPWRIGHT_BIN || join(root
   const child = spawn(bin, ['serve', '--addr', '127.0.0.1:0', '--data', data, '--web', join(root, 'web/dist'), ...args], {
     stdio: ['ignore', 'pipe', 'inherit'],
   });
-  // Never leave the server behind, whatever happens to the test.
-  process.on('exit', () => child.kill('SIGKILL'));
+  // Never leave the server or its data behind, whatever happens to the test.
+  process.on('exit', () => {
+    child.kill('SIGKILL');
+    rmSync(data, { recursive: true, force: true });
+  });
   const url = await new Promise((resolve, reject) => {
     let out = '';
     const timer = setTimeout(() => reject(new Error(`server did not start: ${out}`)), 30000);
