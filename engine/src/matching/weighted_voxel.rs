@@ -129,7 +129,8 @@ impl Default for WeightedVoxelConfig {
             // over the matcher's translation weights 2.8–3.2, improved
             // mode, at exponents 0 / 0.25 / 0.5 / 0.75 / 1: mit-csail's
             // ATE 0.152 / 0.149 / 0.118 / 0.126 / 0.124 m (the baseline
-            // 0.140 m); aces 0.0366 m / 0.335° at 0 and at 0.5 (the
+            // 0.140 m; with 9 or 12.5 cm voxels 0.142 m at ½, 0.145 and
+            // 0.152 m at 0, so 10 cm's 0.118 m is partly the draw); aces 0.0366 m / 0.335° at 0 and at 0.5 (the
             // baseline 0.0364 m / 0.335°); intel (2.9–3.1) 0.0722 m at 0,
             // 0.0706 m at 0.5 (the baseline 0.0696 m).
             count_exponent: 0.5,
