@@ -11,13 +11,13 @@
 //!    are further than two voxels or two beam spacings at its range. Both
 //!    terms are off by default (`redundancy_floor` 1, `support_points` 1):
 //!    on the Freiburg logs each cost accuracy (see the defaults). What
-//!    weighs by default is the voxel's point count (to the power ½): a
-//!    centroid stands for the returns averaged into it, so after screening
-//!    the returns share the matching cost much as in the baseline, with
-//!    fewer points.
+//!    weighs by default is the voxel's point count: a centroid stands for
+//!    the returns averaged into it, so the returns share the matching cost
+//!    as in the baseline, with fewer points.
 //! 4. Screen (24–25): drop centroids whose weight is below a fraction of the
-//!    mean, then resample by weight down to a target count, never below a
-//!    floor that keeps the scan matchable.
+//!    mean, then resample by weight down to a target count (a centroid drawn
+//!    more than once weighs its draws), never below a floor that keeps the
+//!    scan matchable.
 //! 5. The kept points' weights become the matcher's per-point weights (26);
 //!    the per-cell state the redundancy term reads is the submap's grid,
 //!    which the insertion after matching updates.
@@ -37,7 +37,9 @@ use crate::sensor::filters::{AdaptiveVoxelConfig, coarsest_keeping, voxel_key};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Resampling {
-    /// Systematic (low-variance) resampling by weight, duplicates merged.
+    /// Systematic (low-variance) resampling by weight; a centroid drawn
+    /// more than once is kept once and weighs its draws, as a particle
+    /// filter's resampled particles do.
     #[default]
     Systematic,
     /// The `target_points` heaviest centroids; of those tied at the cut,
@@ -66,6 +68,9 @@ pub struct WeightedVoxelConfig {
     /// Never fewer points than this (or all there are).
     pub min_points: usize,
     /// Centroids lighter than this fraction of the mean weight are dropped.
+    /// With the point count in the weight, at 0.5 that is a voxel of one
+    /// return where the scan's voxels average more than two returns (a
+    /// sparse patch in a dense scan).
     pub min_relative_weight: f64,
     /// Redundancy of a cell at the grid's maximum probability: a point there
     /// keeps this fraction of its weight (1 = no redundancy weighting, the
@@ -79,13 +84,11 @@ pub struct WeightedVoxelConfig {
     pub support_points: usize,
     /// A centroid's weight is multiplied by its voxel's point count to this
     /// power. A centroid stands for the returns averaged into it, and the
-    /// baseline's matcher weighs each return alike. The systematic
-    /// screening keeps a centroid lighter than its step with a probability
-    /// proportional to its weight, and the matcher weighs a kept one by
-    /// that weight again, so at ½ (the default: see
-    /// [`WeightedVoxelConfig::default`]) such a centroid's expected share
-    /// of the matching cost is proportional to its count, as its returns'
-    /// share is in the baseline's cost. 0 weighs every centroid alike.
+    /// baseline's matcher weighs each return alike: at 1 (the default: see
+    /// [`WeightedVoxelConfig::default`]) the centroids share the matching
+    /// cost as their returns would, after systematic screening too, where
+    /// a kept centroid weighs its draws, in expectation its weight. 0
+    /// weighs every centroid alike.
     pub count_exponent: f64,
     /// How the screened centroids are cut to `target_points`.
     pub resampling: Resampling,
@@ -127,13 +130,14 @@ impl Default for WeightedVoxelConfig {
             support_points: 1,
             // Each centroid weighed by the returns it stands for. Means
             // over the matcher's translation weights 2.8–3.2, improved
-            // mode, at exponents 0 / 0.25 / 0.5 / 0.75 / 1: mit-csail's
-            // ATE 0.152 / 0.149 / 0.118 / 0.126 / 0.124 m (the baseline
-            // 0.140 m; with 9 or 12.5 cm voxels 0.142 m at ½, 0.145 and
-            // 0.152 m at 0, so 10 cm's 0.118 m is partly the draw); aces 0.0366 m / 0.335° at 0 and at 0.5 (the
-            // baseline 0.0364 m / 0.335°); intel (2.9–3.1) 0.0722 m at 0,
-            // 0.0706 m at 0.5 (the baseline 0.0696 m).
-            count_exponent: 0.5,
+            // mode, every centroid weighing the same / at ½ (a kept one
+            // weighing its own weight) / at 1 with its draws: mit-csail's
+            // ATE over 9, 10 and 12.5 cm voxels 0.150 / 0.134 / 0.127 m
+            // (the baseline 0.140 m); intel (2.9–3.1) 0.0722 / 0.0706 /
+            // 0.0704 m (the baseline 0.0696 m); aces 0.0366 m / 0.335°,
+            // 0.0367 m / 0.334°, 0.0369 m / 0.334° (the baseline 0.0364
+            // m / 0.335°). See docs/EXPERIMENTS.md.
+            count_exponent: 1.0,
             resampling: Resampling::Systematic,
         }
     }
@@ -344,15 +348,15 @@ pub fn weighted_voxel_filter(
         surface_normal(&centroids[i], before, after)
     };
     let kept = screen(&weights, &centroids, normal, cfg);
-    let unknown_kept = kept.iter().filter(|&&i| unknown[i]).count();
-    let sum: f64 = kept.iter().map(|&i| weights[i]).sum();
+    let unknown_kept = kept.iter().filter(|&&(i, _)| unknown[i]).count();
+    let sum: f64 = kept.iter().map(|&(_, w)| w).sum();
     let result = WeightedPoints {
-        points: kept.iter().map(|&i| centroids[i]).collect(),
+        points: kept.iter().map(|&(i, _)| centroids[i]).collect(),
         weights: kept
             .iter()
-            .map(|&i| {
+            .map(|&(_, w)| {
                 if sum > 0.0 {
-                    weights[i] / sum
+                    w / sum
                 } else {
                     1.0 / kept.len() as f64
                 }
@@ -363,31 +367,39 @@ pub fn weighted_voxel_filter(
     (result, unknown_kept)
 }
 
-/// Indices (ascending) of the centroids that survive screening.
+/// The centroids that survive screening, ascending by index, each with
+/// its weight in the matcher before normalising: its own weight, or, after
+/// systematic resampling, how many times it was drawn.
 /// `normal` gives a centroid's surface normal (stability sampling only).
 fn screen(
     weights: &[f64],
     centroids: &[Point2<f64>],
     normal: impl Fn(usize) -> Vector2<f64>,
     cfg: &WeightedVoxelConfig,
-) -> Vec<usize> {
+) -> Vec<(usize, f64)> {
     let n = weights.len();
     let floor = cfg.min_points.min(n);
     let mean = weights.iter().sum::<f64>() / n.max(1) as f64;
-    let mut kept: Vec<usize> = (0..n)
+    let own = |kept: Vec<usize>| -> Vec<(usize, f64)> {
+        kept.into_iter().map(|i| (i, weights[i])).collect()
+    };
+    let candidates: Vec<usize> = (0..n)
         .filter(|&i| weights[i] > 0.0 && weights[i] >= cfg.min_relative_weight * mean)
         .collect();
-    if kept.len() > cfg.target_points {
-        kept = match cfg.resampling {
-            Resampling::TopK => heaviest(&kept, weights, cfg.target_points),
-            Resampling::Systematic => systematic(&kept, weights, cfg.target_points),
-            Resampling::Stability => stable(&kept, centroids, normal, cfg.target_points),
-            Resampling::Spatial => spread(&kept, weights, centroids, cfg.target_points),
-        };
-    }
+    let k = cfg.target_points;
+    let kept = if candidates.len() <= k {
+        own(candidates)
+    } else {
+        match cfg.resampling {
+            Resampling::TopK => own(heaviest(&candidates, weights, k)),
+            Resampling::Systematic => systematic(&candidates, weights, k),
+            Resampling::Stability => own(stable(&candidates, centroids, normal, k)),
+            Resampling::Spatial => own(spread(&candidates, weights, centroids, k)),
+        }
+    };
     if kept.len() < floor {
         let all: Vec<usize> = (0..n).collect();
-        kept = heaviest(&all, weights, floor);
+        return own(heaviest(&all, weights, floor));
     }
     kept
 }
@@ -537,9 +549,10 @@ fn spread(
     )
 }
 
-/// Systematic resampling of `k` draws from `candidates` by weight, each
-/// drawn index kept once.
-fn systematic(candidates: &[usize], weights: &[f64], k: usize) -> Vec<usize> {
+/// Systematic resampling of `k` draws from `candidates` by weight: each
+/// drawn index once, with the number of times it was drawn (in
+/// expectation its share of the `k` draws by weight).
+fn systematic(candidates: &[usize], weights: &[f64], k: usize) -> Vec<(usize, f64)> {
     let total: f64 = candidates.iter().map(|&i| weights[i]).sum();
     if total <= 0.0 || k == 0 {
         return Vec::new();
@@ -550,11 +563,13 @@ fn systematic(candidates: &[usize], weights: &[f64], k: usize) -> Vec<usize> {
     let mut out = Vec::with_capacity(k);
     for &i in candidates {
         cumulative += weights[i];
-        if cumulative > next {
-            out.push(i);
-            while cumulative > next {
-                next += step;
-            }
+        let mut draws = 0.0;
+        while cumulative > next {
+            draws += 1.0;
+            next += step;
+        }
+        if draws > 0.0 {
+            out.push((i, draws));
         }
     }
     out
@@ -614,16 +629,18 @@ mod tests {
     }
 
     #[test]
-    fn at_half_the_count_screened_centroids_share_the_cost_as_their_returns() {
-        // A near wall of 50 voxels holding 4 returns each and a far one of
-        // 50 holding 1: the near wall has 4 × the far wall's returns. Cut
-        // to 40 centroids, every one lighter than the resampling's step,
-        // the kept near centroids carry about 4 × the far ones' weight at
-        // exponent ½, and as much as the far ones at 0.
-        let pts = [wall(1.05, -5.0, 50, 4), wall(8.05, 0.0, 50, 1)].concat();
-        let near_over_far = |count_exponent: f64| {
+    fn screened_centroids_share_the_cost_as_their_returns() {
+        // A near wall of 50 voxels holding 3 returns each and a far one of
+        // 50 holding 1: the near wall has 3 × the far wall's returns, and
+        // its kept centroids carry about 3 × the far ones' weight, whether
+        // the screening cuts to fewer points than either wall has (every
+        // centroid lighter than the resampling's step), to more (a near
+        // one drawn once or twice) or not at all; as much as the far ones
+        // with the count left out.
+        let pts = [wall(1.05, -5.0, 50, 3), wall(8.05, 0.0, 50, 1)].concat();
+        let near_over_far = |count_exponent: f64, target_points: usize| {
             let c = WeightedVoxelConfig {
-                target_points: 40,
+                target_points,
                 min_points: 20,
                 count_exponent,
                 ..WeightedVoxelConfig::default()
@@ -636,9 +653,12 @@ mod tests {
             }
             near / far
         };
-        let (half, none) = (near_over_far(0.5), near_over_far(0.0));
-        assert!((half - 4.0).abs() < 0.4, "{half}");
-        assert!((none - 1.0).abs() < 0.1, "{none}");
+        for target in [40, 80, 200] {
+            let ratio = near_over_far(1.0, target);
+            assert!((ratio - 3.0).abs() < 0.3, "{target}: {ratio}");
+            let alike = near_over_far(0.0, target);
+            assert!((alike - 1.0).abs() < 0.1, "{target}: {alike}");
+        }
     }
 
     /// Cut to `target_points` (floor `min_points`), every voxel fully
@@ -767,7 +787,7 @@ mod tests {
                 "{resampling:?}: {}",
                 kept.len()
             );
-            assert!(kept.windows(2).all(|w| w[0] < w[1]));
+            assert!(kept.windows(2).all(|w| w[0].0 < w[1].0));
         }
         // Everything below the relative threshold: the floor still holds.
         let mut w = vec![1e-6; 300];
@@ -847,9 +867,14 @@ mod tests {
         let weights: Vec<f64> = (0..1000).map(|i| if i < 500 { 1.0 } else { 3.0 }).collect();
         let all: Vec<usize> = (0..1000).collect();
         let kept = systematic(&all, &weights, 100);
-        let first = kept.iter().filter(|&&i| i < 500).count();
+        let first = kept.iter().filter(|&&(i, _)| i < 500).count();
         assert_eq!(kept.len(), 100);
+        assert!(kept.iter().all(|&(_, draws)| draws == 1.0));
         assert!((first as i64 - 25).abs() <= 1, "{first}");
+        // Weights over the step: an index drawn twice is kept once and
+        // counts both draws.
+        let kept = systematic(&all[..4], &[1.0, 4.0, 1.0, 2.0], 4);
+        assert_eq!(kept, [(1, 2.0), (2, 1.0), (3, 1.0)]);
     }
 
     #[test]
