@@ -83,12 +83,11 @@ pub struct WeightedVoxelConfig {
     /// fully.
     pub support_points: usize,
     /// A centroid's weight is multiplied by its voxel's point count to this
-    /// power. A centroid stands for the returns averaged into it, and the
-    /// baseline's matcher weighs each return alike: at 1 (the default: see
-    /// [`WeightedVoxelConfig::default`]) the centroids share the matching
-    /// cost as their returns would, after systematic screening too, where
-    /// a kept centroid weighs its draws, in expectation its weight. 0
-    /// weighs every centroid alike.
+    /// power. At 1 (the default: see [`WeightedVoxelConfig::default`]) a
+    /// centroid weighs the returns it averages, as the baseline's matcher
+    /// weighs each return alike; systematic screening keeps that share in
+    /// expectation, a kept centroid weighing its draws. 0 weighs every
+    /// centroid alike.
     pub count_exponent: f64,
     /// How the screened centroids are cut to `target_points`.
     pub resampling: Resampling,
