@@ -17,7 +17,7 @@
 //! 4. Screen (24–25): drop centroids whose weight is below a fraction of the
 //!    mean, then resample by weight down to a target count (a centroid drawn
 //!    more than once weighs its draws), never below a floor that keeps the
-//!    scan matchable.
+//!    scan matchable (the heaviest of the rest top the kept ones up).
 //! 5. The kept points' weights become the matcher's per-point weights (26);
 //!    the per-cell state the redundancy term reads is the submap's grid,
 //!    which the insertion after matching updates.
@@ -65,7 +65,13 @@ pub struct WeightedVoxelConfig {
     pub voxel_size: f64,
     /// Points wanted after screening.
     pub target_points: usize,
-    /// Never fewer points than this (or all there are).
+    /// Never fewer points than this (or all there are): the heaviest of
+    /// the centroids screening left out join, at their own weight, and
+    /// the kept ones keep theirs. (Replacing the kept ones by the
+    /// heaviest overall, as before, undid systematic screening's draws
+    /// wherever it drew fewer distinct centroids than the floor: intel's
+    /// ATE 0.0704 m then, 0.0683 m now, over three translation weights;
+    /// see docs/EXPERIMENTS.md.)
     pub min_points: usize,
     /// Centroids lighter than this fraction of the mean weight are dropped.
     /// With the point count in the weight, at 0.5 that is a voxel of one
@@ -368,7 +374,9 @@ pub fn weighted_voxel_filter(
 
 /// The centroids that survive screening, ascending by index, each with
 /// its weight in the matcher before normalising: its own weight, or, after
-/// systematic resampling, how many times it was drawn.
+/// systematic resampling, the weight its draws carry. Below the floor the
+/// heaviest of the rest top the kept ones up, at their own weights: the
+/// draws' weights stay, so the floor does not undo the resampling.
 /// `normal` gives a centroid's surface normal (stability sampling only).
 fn screen(
     weights: &[f64],
@@ -397,8 +405,12 @@ fn screen(
         }
     };
     if kept.len() < floor {
-        let all: Vec<usize> = (0..n).collect();
-        return own(heaviest(&all, weights, floor));
+        let mut rest: Vec<usize> = (0..n).collect();
+        rest.retain(|i| kept.binary_search_by_key(i, |&(j, _)| j).is_err());
+        let mut topped = kept;
+        topped.extend(own(heaviest(&rest, weights, floor - topped.len())));
+        topped.sort_unstable_by_key(|&(i, _)| i);
+        return topped;
     }
     kept
 }
@@ -549,8 +561,8 @@ fn spread(
 }
 
 /// Systematic resampling of `k` draws from `candidates` by weight: each
-/// drawn index once, with the number of times it was drawn (in
-/// expectation its share of the `k` draws by weight).
+/// drawn index once, with the weight its draws carry (draws × the step
+/// between draws, in expectation its own weight).
 fn systematic(candidates: &[usize], weights: &[f64], k: usize) -> Vec<(usize, f64)> {
     let total: f64 = candidates.iter().map(|&i| weights[i]).sum();
     if total <= 0.0 || k == 0 {
@@ -568,7 +580,7 @@ fn systematic(candidates: &[usize], weights: &[f64], k: usize) -> Vec<(usize, f6
             next += step;
         }
         if draws > 0.0 {
-            out.push((i, draws));
+            out.push((i, draws * step));
         }
     }
     out
@@ -868,12 +880,44 @@ mod tests {
         let kept = systematic(&all, &weights, 100);
         let first = kept.iter().filter(|&&(i, _)| i < 500).count();
         assert_eq!(kept.len(), 100);
-        assert!(kept.iter().all(|&(_, draws)| draws == 1.0));
+        // One draw each, and a draw carries the step: total 2000 / 100.
+        assert!(kept.iter().all(|&(_, w)| w == 20.0));
         assert!((first as i64 - 25).abs() <= 1, "{first}");
-        // Weights over the step: an index drawn twice is kept once and
-        // counts both draws.
+        // Weights over the step (2): an index drawn twice is kept once and
+        // carries both draws.
         let kept = systematic(&all[..4], &[1.0, 4.0, 1.0, 2.0], 4);
-        assert_eq!(kept, [(1, 2.0), (2, 1.0), (3, 1.0)]);
+        assert_eq!(kept, [(1, 4.0), (2, 2.0), (3, 2.0)]);
+    }
+
+    #[test]
+    fn the_floor_tops_the_draws_up_without_undoing_them() {
+        // Two heavy centroids take 9 of 10 draws and one light one the
+        // tenth (step 21.8): three distinct, below the floor of six, so
+        // the three heaviest of the rest join at their own weight while
+        // the drawn keep their draws' weight.
+        let mut weights = vec![1.0; 20];
+        weights[..2].fill(100.0);
+        let c = WeightedVoxelConfig {
+            target_points: 10,
+            min_points: 6,
+            min_relative_weight: 0.0,
+            ..cfg()
+        };
+        let kept = screen(&weights, &[Point2::origin(); 20], |_| Vector2::x(), &c);
+        assert_eq!(kept.len(), 6);
+        assert!(kept.windows(2).all(|w| w[0].0 < w[1].0));
+        let weight = |i: usize| kept.iter().find(|&&(j, _)| j == i).map(|&(_, w)| w);
+        let step = 218.0 / 10.0;
+        for (i, draws) in [(0, 5.0), (1, 4.0), (9, 1.0)] {
+            let w = weight(i).unwrap_or_default();
+            assert!((w - draws * step).abs() < 1e-9, "{i}: {w}");
+        }
+        let added: Vec<f64> = kept
+            .iter()
+            .filter(|&&(i, _)| ![0, 1, 9].contains(&i))
+            .map(|&(_, w)| w)
+            .collect();
+        assert_eq!(added, [1.0; 3]);
     }
 
     #[test]
