@@ -216,11 +216,3 @@ pub fn run(scenario: Scenario, seed: u64, config: &UkfConfig) -> [RunErrors; 3] 
     }
     errors
 }
-
-/// Mean and sample standard deviation.
-pub fn mean_std(values: &[f64]) -> (f64, f64) {
-    let n = values.len() as f64;
-    let mean = values.iter().sum::<f64>() / n;
-    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
-    (mean, var.sqrt())
-}

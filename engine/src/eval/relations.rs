@@ -5,6 +5,7 @@
 use crate::geometry::{Rigid2, normalize_angle, rigid, xyt};
 use crate::logs::parse_time_ns;
 
+use super::mean_std;
 use super::trajectory::pose_at;
 
 /// One ground-truth relation.
@@ -72,20 +73,6 @@ pub struct RelationErrors {
     pub rot_sq_std_deg2: f64,
     /// Largest ‖t(E)‖, m.
     pub trans_abs_max_m: f64,
-}
-
-fn mean_std(v: &[f64]) -> (f64, f64) {
-    let n = v.len() as f64;
-    if v.is_empty() {
-        return (0.0, 0.0);
-    }
-    let mean = v.iter().sum::<f64>() / n;
-    let var = if v.len() > 1 {
-        v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)
-    } else {
-        0.0
-    };
-    (mean, var.sqrt())
 }
 
 /// Evaluates a trajectory against relations; the trajectory is

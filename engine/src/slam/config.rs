@@ -235,6 +235,43 @@ impl SlamConfig {
         Ok(config)
     }
 
+    /// This config with one key, a dotted TOML path, set to `value` (TOML:
+    /// a number, a boolean or a quoted string), validated as any config
+    /// is; a whole number where the key holds a float counts as one.
+    ///
+    /// ```
+    /// use mapwright_engine::slam::SlamConfig;
+    /// let c = SlamConfig::default()
+    ///     .with_value("local.least_squares.translation_weight", "3")
+    ///     .unwrap();
+    /// assert_eq!(c.local.least_squares.translation_weight, 3.0);
+    /// assert!(SlamConfig::default().with_value("local.bogus", "1").is_err());
+    /// ```
+    pub fn with_value(&self, key: &str, value: &str) -> Result<Self, String> {
+        let parsed: toml::Table =
+            toml::from_str(&format!("v = {value}")).map_err(|e| format!("{key} = {value}: {e}"))?;
+        let mut new = parsed.get("v").cloned().ok_or("no value")?;
+        let mut root: toml::Table = toml::from_str(&self.to_toml()).map_err(|e| e.to_string())?;
+        let (path, last) = match key.rsplit_once('.') {
+            Some((path, last)) => (path.split('.').collect::<Vec<_>>(), last),
+            None => (Vec::new(), key),
+        };
+        let mut table = &mut root;
+        for part in path {
+            table = table
+                .entry(part)
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+                .as_table_mut()
+                .ok_or_else(|| format!("{key}: {part} is not a section"))?;
+        }
+        if let (Some(toml::Value::Float(_)), toml::Value::Integer(i)) = (table.get(last), &new) {
+            new = toml::Value::Float(*i as f64);
+        }
+        table.insert(last.to_string(), new);
+        let text = toml::to_string(&root).map_err(|e| e.to_string())?;
+        Self::from_toml(&text).map_err(|e| format!("{key} = {value}: {e}"))
+    }
+
     /// The effective configuration as TOML.
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).unwrap_or_default()
@@ -296,5 +333,47 @@ impl SlamConfig {
             .validate()
             .map_err(|e| format!("local.weighted_voxel_filter: {e}"))?;
         self.fusion.validate().map_err(|e| format!("fusion: {e}"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn one_value_set_leaves_the_rest_as_it_was() {
+        let base = SlamConfig::for_mode(Mode::Improved);
+        let c = base
+            .with_value("local.weighted_voxel_filter.voxel_size", "0.125")
+            .unwrap();
+        assert_eq!(c.local.weighted_voxel_filter.voxel_size, 0.125);
+        let mut back = c.clone();
+        back.local.weighted_voxel_filter.voxel_size = base.local.weighted_voxel_filter.voxel_size;
+        assert_eq!(back, base);
+        // A key the defaults leave unset, an enum by its name, a top-level key.
+        let c = base.with_value("motion_model", "\"ukf\"").unwrap();
+        assert_eq!(c.motion_model, Some(MotionModelKind::Ukf));
+        assert_eq!(
+            base.with_value("mode", "\"baseline\"").unwrap().mode,
+            Mode::Baseline
+        );
+    }
+
+    #[test]
+    fn a_bad_key_or_value_is_an_error_naming_it() {
+        let base = SlamConfig::default();
+        for (key, value) in [
+            ("local.least_squares.bogus", "1"),
+            ("local.least_squares.translation_weight", "\"heavy\""),
+            ("local.least_squares.translation_weight", "1 2"),
+            ("local.least_squares.translation_weight.deeper", "1"),
+            ("local.weighted_voxel_filter.min_points", "100000"),
+        ] {
+            let e = base.with_value(key, value).unwrap_err();
+            assert!(
+                e.contains(key.rsplit('.').next().unwrap()),
+                "{key} = {value}: {e}"
+            );
+        }
     }
 }

@@ -12,6 +12,7 @@ use mapwright_engine::eval::{self, RelationErrors, relations::Relation, trajecto
 use mapwright_engine::slam::{Mode, MotionModelKind, PointFilterKind, SlamConfig};
 
 use super::run::{Summary, run_to_dir};
+use super::sweep::{self, Sweep};
 
 /// Arguments of `compare`.
 #[derive(Debug, clap::Args)]
@@ -34,6 +35,12 @@ pub struct Args {
     /// Only these variants (baseline, aukf, weighted-voxel, improved).
     #[arg(long, value_delimiter = ',')]
     pub only: Vec<String>,
+    /// Compare once per value of one config key, then print each
+    /// variant's mean ± std over the values: `KEY=V1,V2,…`, KEY a dotted
+    /// TOML path (e.g. `local.least_squares.translation_weight=2.8,3.0,3.2`);
+    /// each value's runs go to OUT/KEY=VALUE.
+    #[arg(long)]
+    pub sweep: Option<Sweep>,
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
@@ -193,6 +200,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| super::default_out(Path::new("out/compare"), &args.log));
+    if let Some(sweep) = &args.sweep {
+        return run_sweep(&args, sweep, &base, &variants, &truth, &out);
+    }
     let rows = run_variants(&args.log, &base, &variants, &truth, &out)?;
     super::write_atomic(
         &out.join("compare.json"),
@@ -203,6 +213,65 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     } else {
         print!("{}", table(&rows));
         println!("wrote {}/{{<variant>/…, compare.json}}", out.display());
+    }
+    Ok(())
+}
+
+/// `compare --sweep`: every value's comparison into `out/KEY=VALUE`, then
+/// each variant's spread over them; `sweep.json` holds both.
+fn run_sweep(
+    args: &Args,
+    sweep: &Sweep,
+    base: &SlamConfig,
+    variants: &[Variant],
+    truth: &Truth,
+    out: &Path,
+) -> anyhow::Result<()> {
+    // Every value checked before the first run, so a typo costs nothing.
+    let configs = sweep
+        .values
+        .iter()
+        .map(|v| {
+            base.with_value(&sweep.key, v)
+                .map_err(|e| anyhow::anyhow!("--sweep {e}"))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let mut runs = Vec::new();
+    for (value, config) in sweep.values.iter().zip(&configs) {
+        eprintln!("{} = {value}", sweep.key);
+        let dir = out.join(sweep::dir_name(&sweep.key, value));
+        let rows = run_variants(&args.log, config, variants, truth, &dir)?;
+        super::write_atomic(
+            &dir.join("compare.json"),
+            &serde_json::to_vec_pretty(&rows)?,
+        )?;
+        if !args.json {
+            println!("{} = {value}", sweep.key);
+            print!("{}", table(&rows));
+        }
+        runs.push(rows);
+    }
+    let spreads = sweep::spreads(&runs);
+    let report = serde_json::json!({
+        "sweep": {"key": sweep.key, "values": sweep.values},
+        "runs": sweep.values.iter().zip(&runs)
+            .map(|(value, rows)| serde_json::json!({"value": value, "rows": rows}))
+            .collect::<Vec<_>>(),
+        "spreads": spreads,
+    });
+    super::write_atomic(
+        &out.join("sweep.json"),
+        &serde_json::to_vec_pretty(&report)?,
+    )?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("\n{}", sweep::table(sweep, &spreads));
+        println!(
+            "wrote {}/{{{}=<value>/…, sweep.json}}",
+            out.display(),
+            sweep.key
+        );
     }
     Ok(())
 }

@@ -9,6 +9,7 @@ pub mod info;
 pub mod run;
 pub mod simulate;
 pub mod stream;
+pub mod sweep;
 
 use std::path::Path;
 

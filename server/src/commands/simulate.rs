@@ -5,6 +5,7 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
+use mapwright_engine::eval;
 use mapwright_engine::fusion::fuser::FilterKind;
 use mapwright_engine::fusion::ukf::{Ukf, UkfConfig};
 use mapwright_engine::parallel;
@@ -59,7 +60,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 let mut m = serde_json::Map::new();
                 for (name, get) in METRICS {
                     let values: Vec<f64> = runs.iter().map(|r| get(&r[i])).collect();
-                    m.insert(name.into(), json!(sim::mean_std(&values).0));
+                    m.insert(name.into(), json!(eval::mean_std(&values).0));
                 }
                 filters.insert(kind.name().into(), m.into());
             }
@@ -100,7 +101,7 @@ fn print_table(scenario: Scenario, seeds: u64, runs: &[[RunErrors; 3]]) {
         print!("{:<6}", kind.name());
         for (_, get) in METRICS {
             let values: Vec<f64> = runs.iter().map(|r| get(&r[i])).collect();
-            let (m, s) = sim::mean_std(&values);
+            let (m, s) = eval::mean_std(&values);
             print!(" {:>15}", format!("{m:.3} ± {s:.3}"));
         }
         println!();
