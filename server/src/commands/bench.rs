@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 
 use super::compare;
+use super::sweep::{self, Sweep};
 use anyhow::Context;
 
 /// Arguments of `bench`.
@@ -24,6 +25,11 @@ pub struct Args {
     /// Only these variants (baseline, aukf, weighted-voxel, improved; default all).
     #[arg(long, value_delimiter = ',')]
     pub variants: Vec<String>,
+    /// Run each dataset once per value of one config key and print each
+    /// variant's mean ± std over the values (as `compare --sweep`):
+    /// `KEY=V1,V2,…`, KEY a dotted TOML path.
+    #[arg(long)]
+    pub sweep: Option<Sweep>,
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
@@ -74,11 +80,24 @@ pub struct DatasetRows {
     pub rows: Vec<compare::Row>,
 }
 
+/// One dataset swept over one key: every value's runs and the spreads.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct DatasetSweep {
+    /// Dataset name.
+    pub dataset: String,
+    /// Cartographer's published abs. translational / rotational error.
+    pub published: Option<(f64, f64)>,
+    /// The sweep, as `compare --sweep` reports it.
+    #[serde(flatten)]
+    pub report: sweep::Report,
+}
+
 /// Runs the benchmark.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let config = super::load_config_file(args.config.as_deref())?;
     let variants = compare::Variant::select(&args.variants)?;
     let mut all = Vec::new();
+    let mut swept = Vec::new();
     for d in DATASETS
         .iter()
         .filter(|d| args.only.is_empty() || args.only.iter().any(|o| o == d.name))
@@ -94,12 +113,37 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     .with_context(|| format!("reading {}", d.corrected))?,
             ),
         };
-        let rows = compare::run_variants(&log, &config, &variants, &truth, &args.out.join(d.name))?;
+        let out = args.out.join(d.name);
+        if let Some(s) = &args.sweep {
+            let report = sweep::run(&log, &config, s, &variants, &truth, &out, false)?;
+            swept.push(DatasetSweep {
+                dataset: d.name.into(),
+                published: d.published,
+                report,
+            });
+            continue;
+        }
+        let rows = compare::run_variants(&log, &config, &variants, &truth, &out)?;
         all.push(DatasetRows {
             dataset: d.name.into(),
             published: d.published,
             rows,
         });
+    }
+    if let Some(s) = &args.sweep {
+        if args.json {
+            println!("{}", serde_json::to_string_pretty(&swept)?);
+        } else {
+            for d in &swept {
+                println!(
+                    "\n{} (Cartographer, published: {})",
+                    d.dataset,
+                    published(d.published)
+                );
+                print!("{}", sweep::table(s, &d.report.spreads));
+            }
+        }
+        return Ok(());
     }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&all)?);
@@ -109,17 +153,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Cartographer's published figures as the tables head them.
+fn published(figures: Option<(f64, f64)>) -> String {
+    figures.map_or("-".into(), |(t, r)| format!("{t:.4} m, {r:.3}°"))
+}
+
 fn table(datasets: &[DatasetRows]) -> String {
     use std::fmt::Write;
     let mut out = String::new();
     for d in datasets {
-        let published = d
-            .published
-            .map_or("-".into(), |(t, r)| format!("{t:.4} m, {r:.3}°"));
         let _ = writeln!(
             out,
-            "\n{} (Cartographer, published: {published})",
-            d.dataset
+            "\n{} (Cartographer, published: {})",
+            d.dataset,
+            published(d.published)
         );
         out.push_str(&compare::table(&d.rows));
     }

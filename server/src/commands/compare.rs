@@ -201,7 +201,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .clone()
         .unwrap_or_else(|| super::default_out(Path::new("out/compare"), &args.log));
     if let Some(sweep) = &args.sweep {
-        return run_sweep(&args, sweep, &base, &variants, &truth, &out);
+        let report = sweep::run(&args.log, &base, sweep, &variants, &truth, &out, !args.json)?;
+        if args.json {
+            println!("{}", serde_json::to_string_pretty(&report)?);
+        } else {
+            print!("\n{}", sweep::table(sweep, &report.spreads));
+            println!(
+                "wrote {}/{{{}=<value>/…, sweep.json}}",
+                out.display(),
+                sweep.key
+            );
+        }
+        return Ok(());
     }
     let rows = run_variants(&args.log, &base, &variants, &truth, &out)?;
     super::write_atomic(
@@ -213,65 +224,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     } else {
         print!("{}", table(&rows));
         println!("wrote {}/{{<variant>/…, compare.json}}", out.display());
-    }
-    Ok(())
-}
-
-/// `compare --sweep`: every value's comparison into `out/KEY=VALUE`, then
-/// each variant's spread over them; `sweep.json` holds both.
-fn run_sweep(
-    args: &Args,
-    sweep: &Sweep,
-    base: &SlamConfig,
-    variants: &[Variant],
-    truth: &Truth,
-    out: &Path,
-) -> anyhow::Result<()> {
-    // Every value checked before the first run, so a typo costs nothing.
-    let configs = sweep
-        .values
-        .iter()
-        .map(|v| {
-            base.with_value(&sweep.key, v)
-                .map_err(|e| anyhow::anyhow!("--sweep {e}"))
-        })
-        .collect::<anyhow::Result<Vec<_>>>()?;
-    let mut runs = Vec::new();
-    for (value, config) in sweep.values.iter().zip(&configs) {
-        eprintln!("{} = {value}", sweep.key);
-        let dir = out.join(sweep::dir_name(&sweep.key, value));
-        let rows = run_variants(&args.log, config, variants, truth, &dir)?;
-        super::write_atomic(
-            &dir.join("compare.json"),
-            &serde_json::to_vec_pretty(&rows)?,
-        )?;
-        if !args.json {
-            println!("{} = {value}", sweep.key);
-            print!("{}", table(&rows));
-        }
-        runs.push(rows);
-    }
-    let spreads = sweep::spreads(&runs);
-    let report = serde_json::json!({
-        "sweep": {"key": sweep.key, "values": sweep.values},
-        "runs": sweep.values.iter().zip(&runs)
-            .map(|(value, rows)| serde_json::json!({"value": value, "rows": rows}))
-            .collect::<Vec<_>>(),
-        "spreads": spreads,
-    });
-    super::write_atomic(
-        &out.join("sweep.json"),
-        &serde_json::to_vec_pretty(&report)?,
-    )?;
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
-    } else {
-        print!("\n{}", sweep::table(sweep, &spreads));
-        println!(
-            "wrote {}/{{{}=<value>/…, sweep.json}}",
-            out.display(),
-            sweep.key
-        );
     }
     Ok(())
 }

@@ -5,11 +5,13 @@
 //! so means over a few nearby values compare the variants better than one
 //! run each.
 
+use std::path::Path;
 use std::str::FromStr;
 
 use mapwright_engine::eval::mean_std;
+use mapwright_engine::slam::SlamConfig;
 
-use super::compare::Row;
+use super::compare::{self, Row, Truth, Variant};
 
 /// One config key and the values it takes.
 #[derive(Debug, Clone, PartialEq)]
@@ -36,6 +38,89 @@ impl FromStr for Sweep {
             values,
         })
     }
+}
+
+/// A sweep's runs and each variant's spread over them (`sweep.json`).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Report {
+    /// What was swept.
+    pub sweep: Swept,
+    /// One comparison per value, in the sweep's order.
+    pub runs: Vec<ValueRuns>,
+    /// Each variant's figures over the values.
+    pub spreads: Vec<VariantSpread>,
+}
+
+/// The key and its values.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Swept {
+    /// Dotted TOML path.
+    pub key: String,
+    /// The values as written.
+    pub values: Vec<String>,
+}
+
+/// One value's comparison.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ValueRuns {
+    /// The value as written.
+    pub value: String,
+    /// One row per variant.
+    pub rows: Vec<Row>,
+}
+
+/// Runs `variants` on `log` once per value of the sweep's key over `base`,
+/// each value into `out/KEY=VALUE` with its `compare.json` (and, with
+/// `print`, its table on stdout), then writes `out/sweep.json`. Every
+/// value is checked before the first run, so a typo costs nothing.
+pub fn run(
+    log: &Path,
+    base: &SlamConfig,
+    sweep: &Sweep,
+    variants: &[Variant],
+    truth: &Truth,
+    out: &Path,
+    print: bool,
+) -> anyhow::Result<Report> {
+    let configs = sweep
+        .values
+        .iter()
+        .map(|v| {
+            base.with_value(&sweep.key, v)
+                .map_err(|e| anyhow::anyhow!("--sweep {e}"))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let mut runs = Vec::new();
+    for (value, config) in sweep.values.iter().zip(&configs) {
+        eprintln!("{} = {value}", sweep.key);
+        let dir = out.join(dir_name(&sweep.key, value));
+        let rows = compare::run_variants(log, config, variants, truth, &dir)?;
+        super::write_atomic(
+            &dir.join("compare.json"),
+            &serde_json::to_vec_pretty(&rows)?,
+        )?;
+        if print {
+            println!("{} = {value}", sweep.key);
+            print!("{}", compare::table(&rows));
+        }
+        runs.push(ValueRuns {
+            value: value.clone(),
+            rows,
+        });
+    }
+    let report = Report {
+        sweep: Swept {
+            key: sweep.key.clone(),
+            values: sweep.values.clone(),
+        },
+        spreads: spreads(&runs),
+        runs,
+    };
+    super::write_atomic(
+        &out.join("sweep.json"),
+        &serde_json::to_vec_pretty(&report)?,
+    )?;
+    Ok(report)
 }
 
 /// The directory of one value's runs: `KEY=VALUE`, with anything but
@@ -93,17 +178,18 @@ pub struct VariantSpread {
     pub realtime_factor: Option<Spread>,
 }
 
-/// Each variant's spread over `runs` (one `Vec<Row>` per value, the same
-/// variants in the same order).
-pub fn spreads(runs: &[Vec<Row>]) -> Vec<VariantSpread> {
+/// Each variant's spread over `runs` (the same variants in the same
+/// order in each).
+fn spreads(runs: &[ValueRuns]) -> Vec<VariantSpread> {
     let Some(first) = runs.first() else {
         return Vec::new();
     };
     first
+        .rows
         .iter()
         .enumerate()
         .map(|(i, row)| {
-            let over = |f: fn(&Row) -> Option<f64>| Spread::of(runs.iter().map(|r| f(&r[i])));
+            let over = |f: fn(&Row) -> Option<f64>| Spread::of(runs.iter().map(|r| f(&r.rows[i])));
             VariantSpread {
                 variant: row.variant.clone(),
                 trans_abs_mean_m: over(|r| r.relations.map(|e| e.trans_abs_mean_m)),
