@@ -96,6 +96,10 @@ pub struct DatasetSweep {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let config = super::load_config_file(args.config.as_deref())?;
     let variants = compare::Variant::select(&args.variants)?;
+    if let Some(s) = &args.sweep {
+        // Before any dataset is read, so a typo costs nothing.
+        s.configs(&config)?;
+    }
     let mut all = Vec::new();
     let mut swept = Vec::new();
     for d in DATASETS
@@ -142,6 +146,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 );
                 print!("{}", sweep::table(s, &d.report.spreads));
             }
+            println!(
+                "every run's figures: {}/<dataset>/sweep.json",
+                args.out.display()
+            );
         }
         return Ok(());
     }

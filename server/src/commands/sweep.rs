@@ -40,6 +40,20 @@ impl FromStr for Sweep {
     }
 }
 
+impl Sweep {
+    /// `base` with the key set to each value in turn; an error names the
+    /// first value that is not valid there.
+    pub fn configs(&self, base: &SlamConfig) -> anyhow::Result<Vec<SlamConfig>> {
+        self.values
+            .iter()
+            .map(|v| {
+                base.with_value(&self.key, v)
+                    .map_err(|e| anyhow::anyhow!("--sweep {e}"))
+            })
+            .collect()
+    }
+}
+
 /// A sweep's runs and each variant's spread over them (`sweep.json`).
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Report {
@@ -82,14 +96,7 @@ pub fn run(
     out: &Path,
     print: bool,
 ) -> anyhow::Result<Report> {
-    let configs = sweep
-        .values
-        .iter()
-        .map(|v| {
-            base.with_value(&sweep.key, v)
-                .map_err(|e| anyhow::anyhow!("--sweep {e}"))
-        })
-        .collect::<anyhow::Result<Vec<_>>>()?;
+    let configs = sweep.configs(base)?;
     let mut runs = Vec::new();
     for (value, config) in sweep.values.iter().zip(&configs) {
         eprintln!("{} = {value}", sweep.key);
