@@ -248,8 +248,9 @@ impl SlamConfig {
     /// assert!(SlamConfig::default().with_value("local.bogus", "1").is_err());
     /// ```
     pub fn with_value(&self, key: &str, value: &str) -> Result<Self, String> {
-        let parsed: toml::Table =
-            toml::from_str(&format!("v = {value}")).map_err(|e| format!("{key} = {value}: {e}"))?;
+        let parsed: toml::Table = toml::from_str(&format!("v = {value}")).map_err(|_| {
+            format!("{key} = {value}: not a TOML value (a number, true / false, a \"string\")")
+        })?;
         let mut new = parsed.get("v").cloned().ok_or("no value")?;
         let mut root: toml::Table = toml::from_str(&self.to_toml()).map_err(|e| e.to_string())?;
         let (path, last) = match key.rsplit_once('.') {
