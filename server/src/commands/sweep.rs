@@ -1,6 +1,6 @@
-//! `compare --sweep KEY=V1,V2,…`: the comparison once per value of one
-//! config key, then each variant's figures as mean ± sample std over the
-//! values. One run's figures scatter as much as the variants differ (a
+//! `compare --sweep KEY=V1,V2,…` (and `bench --sweep`, per dataset): the
+//! comparison once per value of one config key, then each variant's
+//! figures as mean ± sample std over the values. One run's figures scatter as much as the variants differ (a
 //! small change of one weight can move a run between two kinds of map),
 //! so means over a few nearby values compare the variants better than one
 //! run each.
@@ -14,7 +14,7 @@ use mapwright_engine::slam::SlamConfig;
 use super::compare::{self, Row, Truth, Variant};
 
 /// One config key and the values it takes.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Sweep {
     /// Dotted TOML path, e.g. `local.least_squares.translation_weight`.
     pub key: String,
@@ -58,20 +58,11 @@ impl Sweep {
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Report {
     /// What was swept.
-    pub sweep: Swept,
+    pub sweep: Sweep,
     /// One comparison per value, in the sweep's order.
     pub runs: Vec<ValueRuns>,
     /// Each variant's figures over the values.
     pub spreads: Vec<VariantSpread>,
-}
-
-/// The key and its values.
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct Swept {
-    /// Dotted TOML path.
-    pub key: String,
-    /// The values as written.
-    pub values: Vec<String>,
 }
 
 /// One value's comparison.
@@ -116,10 +107,7 @@ pub fn run(
         });
     }
     let report = Report {
-        sweep: Swept {
-            key: sweep.key.clone(),
-            values: sweep.values.clone(),
-        },
+        sweep: sweep.clone(),
         spreads: spreads(&runs),
         runs,
     };
