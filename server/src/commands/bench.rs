@@ -3,9 +3,11 @@
 
 use std::path::PathBuf;
 
+use anyhow::Context;
+use mapwright_engine::slam::SlamConfig;
+
 use super::compare;
 use super::sweep::{self, Sweep};
-use anyhow::Context;
 
 /// Arguments of `bench`.
 #[derive(Debug, clap::Args)]
@@ -97,61 +99,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let config = super::load_config_file(args.config.as_deref())?;
     let variants = compare::Variant::select(&args.variants)?;
     if let Some(s) = &args.sweep {
-        // Before any dataset is read, so a typo costs nothing.
-        s.configs(&config)?;
+        return run_sweep(&args, s, &config, &variants);
     }
     let mut all = Vec::new();
-    let mut swept = Vec::new();
-    for d in DATASETS
-        .iter()
-        .filter(|d| args.only.is_empty() || args.only.iter().any(|o| o == d.name))
-    {
-        let log = args.data.join(d.log);
-        let truth = compare::Truth {
-            relations: d
-                .relations
-                .map(|r| super::load_relations(&args.data.join(r)))
-                .transpose()?,
-            reference: Some(
-                super::load_reference(&args.data.join(d.corrected), Some(&log))
-                    .with_context(|| format!("reading {}", d.corrected))?,
-            ),
-        };
-        let out = args.out.join(d.name);
-        if let Some(s) = &args.sweep {
-            let report = sweep::run(&log, &config, s, &variants, &truth, &out, false)?;
-            swept.push(DatasetSweep {
-                dataset: d.name.into(),
-                published: d.published,
-                report,
-            });
-            continue;
-        }
-        let rows = compare::run_variants(&log, &config, &variants, &truth, &out)?;
+    for d in selected(&args) {
+        let (log, truth) = load(&args, d)?;
+        let rows = compare::run_variants(&log, &config, &variants, &truth, &args.out.join(d.name))?;
         all.push(DatasetRows {
             dataset: d.name.into(),
             published: d.published,
             rows,
         });
-    }
-    if let Some(s) = &args.sweep {
-        if args.json {
-            println!("{}", serde_json::to_string_pretty(&swept)?);
-        } else {
-            for d in &swept {
-                println!(
-                    "\n{} (Cartographer, published: {})",
-                    d.dataset,
-                    published(d.published)
-                );
-                print!("{}", sweep::table(s, &d.report.spreads));
-            }
-            println!(
-                "every run's figures: {}/<dataset>/sweep.json",
-                args.out.display()
-            );
-        }
-        return Ok(());
     }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&all)?);
@@ -159,6 +117,76 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         print!("{}", table(&all));
     }
     Ok(())
+}
+
+/// `bench --sweep`: each dataset's sweep, then each one's spreads table.
+fn run_sweep(
+    args: &Args,
+    s: &Sweep,
+    config: &SlamConfig,
+    variants: &[compare::Variant],
+) -> anyhow::Result<()> {
+    // Before any dataset is read, so a typo costs nothing.
+    s.configs(config)?;
+    let mut swept = Vec::new();
+    for d in selected(args) {
+        let (log, truth) = load(args, d)?;
+        let report = sweep::run(
+            &log,
+            config,
+            s,
+            variants,
+            &truth,
+            &args.out.join(d.name),
+            false,
+        )?;
+        swept.push(DatasetSweep {
+            dataset: d.name.into(),
+            published: d.published,
+            report,
+        });
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&swept)?);
+        return Ok(());
+    }
+    for d in &swept {
+        println!(
+            "\n{} (Cartographer, published: {})",
+            d.dataset,
+            published(d.published)
+        );
+        print!("{}", sweep::table(s, &d.report.spreads));
+    }
+    println!(
+        "every run's figures: {}/<dataset>/sweep.json",
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// The datasets `--only` names (all without it).
+fn selected(args: &Args) -> impl Iterator<Item = &'static Dataset> + '_ {
+    DATASETS
+        .iter()
+        .filter(|d| args.only.is_empty() || args.only.iter().any(|o| o == d.name))
+}
+
+/// A dataset's log path and what it is scored against: its relations,
+/// where it has them, and its radish-corrected (GMapping) log.
+fn load(args: &Args, d: &Dataset) -> anyhow::Result<(PathBuf, compare::Truth)> {
+    let log = args.data.join(d.log);
+    let truth = compare::Truth {
+        relations: d
+            .relations
+            .map(|r| super::load_relations(&args.data.join(r)))
+            .transpose()?,
+        reference: Some(
+            super::load_reference(&args.data.join(d.corrected), Some(&log))
+                .with_context(|| format!("reading {}", d.corrected))?,
+        ),
+    };
+    Ok((log, truth))
 }
 
 /// Cartographer's published figures as the tables head them.

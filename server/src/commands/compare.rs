@@ -240,8 +240,9 @@ fn load_reference_for(reference: &Path, log: &Path) -> anyhow::Result<trajectory
     })
 }
 
-/// Change from the first row, percent ("-" for the first row or no value).
-fn change(value: Option<f64>, base: Option<f64>) -> String {
+/// `value`'s change from `base`, percent ("-" without both, or for a base
+/// of 0).
+pub fn change(value: Option<f64>, base: Option<f64>) -> String {
     match (value, base) {
         (Some(v), Some(b)) if b > 0.0 => format!("{:+.1}%", 100.0 * (v - b) / b),
         _ => "-".into(),

@@ -208,11 +208,8 @@ pub fn table(sweep: &Sweep, spreads: &[VariantSpread]) -> String {
             format!("{:.decimals$} ±{:.decimals$}", s.mean, s.std)
         })
     };
-    let change = |s: Option<Spread>, base: Option<Spread>| match (s, base) {
-        (Some(s), Some(b)) if b.mean > 0.0 => {
-            format!("{:+.1}%", 100.0 * (s.mean - b.mean) / b.mean)
-        }
-        _ => "-".into(),
+    let change = |s: Option<Spread>, base: Option<Spread>| {
+        compare::change(s.map(|s| s.mean), base.map(|b| b.mean))
     };
     let mut out = format!(
         "mean ± std over {} = {} ({} runs each)\n",
