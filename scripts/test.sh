@@ -17,7 +17,7 @@ export CARGO_INCREMENTAL=0
 export CARGO_TERM_COLOR=${CARGO_TERM_COLOR:-never}
 
 step "python venv"
-if ! .venv/bin/python -c "import mcap, mcap_ros2, rosbags, pytest" 2>/dev/null; then
+if ! .venv/bin/python -c "import mcap, mcap_ros2, rosbags, pytest, websockets" 2>/dev/null; then
   python3 -m venv .venv
   .venv/bin/pip install --quiet --disable-pip-version-check -r tests/python/requirements.txt
 fi
