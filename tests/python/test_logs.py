@@ -237,3 +237,47 @@ def test_eval_writes_each_poses_error_after_an_independent_alignment(mapwright, 
     rmse = math.sqrt(sum(row[1] ** 2 for row in rows) / n)
     assert 0.01 < rmse < 0.05, rmse
     assert f"ATE: RMSE {rmse:.4f} m" in proc.stdout, (rmse, proc.stdout)
+
+
+def test_ros2_bag_directories_and_sqlite3_bags_map_as_the_ros1_bag(data, mapwright, info, tmp_path):
+    """The laser bag as rosbags writes it for ROS 2, in sqlite3 storage (a
+    directory, and its .db3 alone) and in MCAP storage split over two files
+    (the split written here with the `mcap` package), reads with the ROS 1
+    bag's counts and maps to its trajectory, byte for byte."""
+    from mcap.writer import Writer as McapWriter
+
+    src = data / "ros1-ccny-laser-scan-matcher-demo/demo.bag"
+    db3_dir = tmp_path / "db3"
+    subprocess.run([ROSBAGS_CONVERT, "--src", str(src), "--dst", str(db3_dir),
+                    "--dst-storage", "sqlite3"], check=True)
+    split = tmp_path / "split"
+    split.mkdir()
+    (split / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+    with open(data / "ros2-mcap-ccny-demo/demo.mcap", "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        messages = list(reader.iter_messages(log_time_order=False))
+    # Index 10 after index 2: by the number rosbag2 appends, not by name.
+    for name, part in [("split_2.mcap", messages[:200]), ("split_10.mcap", messages[200:])]:
+        with open(split / name, "wb") as out:
+            w = McapWriter(out)
+            w.start(profile="ros2")
+            ids = {}
+            for schema, channel, message in part:
+                if channel.id not in ids:
+                    sid = w.register_schema(schema.name, schema.encoding, schema.data)
+                    ids[channel.id] = w.register_channel(channel.topic, channel.message_encoding, sid)
+                w.add_message(ids[channel.id], message.log_time, message.data, message.publish_time)
+            w.finish()
+    assert len(summary.channels) == 1 and len(messages) == 360
+
+    original = info(src)
+    mapwright("run", src, "--out", tmp_path / "bag")
+    expected = (tmp_path / "bag" / "trajectory.tum").read_bytes()
+    for path, fmt in [(db3_dir, "rosbag2_sqlite"), (next(db3_dir.glob("*.db3")), "rosbag2_sqlite"),
+                      (split, "mcap")]:
+        got = info(path)
+        assert got["format"] == fmt, path
+        assert got["by_topic"]["/scan"]["count"] == original["by_topic"]["/scan"]["count"] == 360
+        mapwright("run", path, "--out", tmp_path / "out")
+        assert (tmp_path / "out" / "trajectory.tum").read_bytes() == expected, path

@@ -251,6 +251,29 @@ def test_bad_logs_fail_cleanly_and_other_sessions_carry_on(server):
     assert status == 409
 
 
+def test_an_uploaded_sqlite3_bag_maps_as_the_cli_maps_it(server, mapwright, data, tmp_path):
+    """A rosbag2 .db3 (ROS 2 Humble's default storage, written here by
+    rosbags) cannot be read as a stream: the server stores the upload whole,
+    then reads it from the file, and reruns it from there."""
+    from test_logs import ROSBAGS_CONVERT
+
+    subprocess.run([ROSBAGS_CONVERT, "--src", str(data / "ros1-ccny-laser-scan-matcher-demo/demo.bag"),
+                    "--dst", str(tmp_path / "bag"), "--dst-storage", "sqlite3"], check=True)
+    db3 = next((tmp_path / "bag").glob("*.db3"))
+    mapwright("run", db3, "--out", tmp_path / "cli")
+    expected = (tmp_path / "cli" / "trajectory.tum").read_bytes()
+    sid = server.create("humble bag")
+    status, _ = server.request("PUT", f"/api/sessions/{sid}/log", db3.read_bytes(), AUTH)
+    assert status == 202
+    s = server.wait(sid)
+    assert s["state"] == "finished", s
+    assert s["summary"]["scans"] == 360 and s["progress"]["percent"] > 99, s
+    assert server.request("GET", f"/api/sessions/{sid}/trajectory.tum")[1] == expected
+    status, _ = server.json("POST", f"/api/sessions/{sid}/rerun", None, AUTH)
+    assert status == 202 and server.wait(sid)["state"] == "finished"
+    assert server.request("GET", f"/api/sessions/{sid}/trajectory.tum")[1] == expected
+
+
 def test_upload_limit_answers_413(tmp_path):
     s = Server(tmp_path / "data", "--max-upload-bytes", "100000")
     try:

@@ -19,12 +19,30 @@ pub enum LogError {
     Empty,
     /// No supported format starts like this.
     #[error(
-        "not a supported log (ROS 2 MCAP, ROS 1 bag v2.0, CARMEN; optionally gzip): starts with {}",
+        "not a supported log (ROS 2 MCAP or sqlite3 bag, ROS 1 bag v2.0, CARMEN; optionally gzip): starts with {}",
         hex(head)
     )]
     UnknownFormat {
         /// The first bytes, for the message.
         head: Vec<u8>,
+    },
+    /// The format needs random access: it reads from a file, not a stream.
+    #[error(
+        "a {0} is read from a file, not a stream: give its path (or its bag directory) to \
+         `mapwright run`, or `mapwright convert` it to MCAP, which streams"
+    )]
+    NeedsFile(LogFormat),
+    /// A directory that cannot be read as a bag: what is wrong.
+    #[error("{0}")]
+    BagDirectory(String),
+    /// An error in one of a bag directory's storage files.
+    #[error("{file}: {source}")]
+    InFile {
+        /// The storage file.
+        file: String,
+        /// Its error.
+        #[source]
+        source: Box<LogError>,
     },
     /// The content is malformed.
     #[error("{format}: {location}: {message}")]

@@ -22,7 +22,6 @@
 
 use std::collections::HashMap;
 
-use super::wire::CdrReader;
 use super::{LogError, LogFormat, LogReader, Message, Result, StreamInfo, ros_msgs};
 
 /// The framing version.
@@ -148,14 +147,13 @@ impl<I: Iterator<Item = std::io::Result<Vec<u8>>> + Send> LogReader for IngestRe
                         take(&mut b, 8).ok_or_else(|| self.err("truncated message frame"))?;
                     let log_time = i64::from_le_bytes(time.try_into().unwrap_or([0; 8]));
                     let info = &self.streams[stream];
-                    let mut r = CdrReader::new(b).map_err(|e| self.err(e.to_string()))?;
-                    let (stamp, data) = ros_msgs::decode(info.kind, &info.topic, &mut r, b.len())
+                    let (time_ns, data) = ros_msgs::decode_cdr(info.kind, &info.topic, b, log_time)
                         .map_err(|e| {
-                        self.err(format!("{} on {}: {e}", info.message_type, info.topic))
-                    })?;
+                            self.err(format!("{} on {}: {e}", info.message_type, info.topic))
+                        })?;
                     return Ok(Some(Message {
                         stream,
-                        time_ns: if stamp > 0 { stamp } else { log_time },
+                        time_ns,
                         logged_time_ns: None,
                         data,
                     }));

@@ -12,6 +12,7 @@
 //! field read from a file is trusted to size an allocation before it has been
 //! checked against a limit.
 
+mod bag_dir;
 mod carmen;
 mod carmen_stamps;
 mod error;
@@ -20,11 +21,13 @@ mod mcap_reader;
 pub mod mcap_writer;
 mod ros1_bag;
 pub mod ros_msgs;
+mod rosbag2_sqlite;
 pub mod select;
 pub mod summary;
 pub mod wire;
 
-use std::io::{BufRead, BufReader, Read};
+use std::io::{BufRead, BufReader, Read, Seek};
+use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -44,6 +47,8 @@ pub const MAX_RECORD_BYTES: usize = 256 << 20;
 pub enum LogFormat {
     /// ROS 2 bag in MCAP storage, CDR messages.
     Mcap,
+    /// ROS 2 bag in rosbag2's sqlite3 storage (`.db3`), CDR messages.
+    Rosbag2Sqlite,
     /// ROS 1 bag, format 2.0.
     Ros1Bag,
     /// CARMEN text log (`FLASER`, `ROBOTLASER1`, `ODOM`, `PARAM`).
@@ -56,6 +61,7 @@ impl std::fmt::Display for LogFormat {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(match self {
             Self::Mcap => "ROS 2 MCAP",
+            Self::Rosbag2Sqlite => "ROS 2 bag (sqlite3)",
             Self::Ros1Bag => "ROS 1 bag",
             Self::Carmen => "CARMEN log",
             Self::Ingest => "live ingest stream",
@@ -198,6 +204,8 @@ const GZIP_MAGIC: &[u8] = &[0x1f, 0x8b];
 pub fn detect_format(head: &[u8]) -> Option<LogFormat> {
     if head.starts_with(mcap::MAGIC) {
         Some(LogFormat::Mcap)
+    } else if head.starts_with(rosbag2_sqlite::MAGIC) {
+        Some(LogFormat::Rosbag2Sqlite)
     } else if head.starts_with(ros1_bag::MAGIC) {
         Some(LogFormat::Ros1Bag)
     } else if carmen::looks_like_carmen(head) {
@@ -235,6 +243,43 @@ pub fn open<'a, R: Read + Send + 'a>(source: R) -> Result<Box<dyn LogReader + 'a
     open_detected(buffered, &head, count)
 }
 
+/// Opens a log file, or a ROS 2 bag directory (its storage files read in
+/// turn as one log). A rosbag2 sqlite3 file is read through SQLite; every
+/// other format goes through [`open`].
+pub fn open_path(path: &Path) -> Result<Box<dyn LogReader>> {
+    if path.is_dir() {
+        let files = bag_dir::storage_files(path)?;
+        return Ok(Box::new(bag_dir::ChainReader::new(files, open_file)?));
+    }
+    open_file(path)
+}
+
+fn open_file(path: &Path) -> Result<Box<dyn LogReader>> {
+    let io = |source| LogError::Io { offset: 0, source };
+    let mut file = std::fs::File::open(path).map_err(io)?;
+    let mut head = Vec::with_capacity(rosbag2_sqlite::MAGIC.len());
+    (&mut file)
+        .take(rosbag2_sqlite::MAGIC.len() as u64)
+        .read_to_end(&mut head)
+        .map_err(io)?;
+    if head == rosbag2_sqlite::MAGIC {
+        return Ok(Box::new(rosbag2_sqlite::Rosbag2SqliteReader::open(path)?));
+    }
+    file.rewind().map_err(io)?;
+    open(file)
+}
+
+/// The bytes [`open_path`] will read from `path`, for progress: the file's
+/// size, or the bag directory's storage files' sizes; 0 if unknown.
+pub fn size_on_disk(path: &Path) -> u64 {
+    let size = |p: &Path| std::fs::metadata(p).map_or(0, |m| m.len());
+    if path.is_dir() {
+        bag_dir::storage_files(path).map_or(0, |files| files.iter().map(|f| size(f)).sum())
+    } else {
+        size(path)
+    }
+}
+
 fn open_detected<'a, R: BufRead + Send + 'a>(
     source: R,
     head: &[u8],
@@ -244,6 +289,7 @@ fn open_detected<'a, R: BufRead + Send + 'a>(
         Some(LogFormat::Mcap) => Ok(Box::new(mcap_reader::McapReader::new(source, count))),
         Some(LogFormat::Ros1Bag) => Ok(Box::new(ros1_bag::Ros1BagReader::new(source, count))),
         Some(LogFormat::Carmen) => Ok(Box::new(carmen::CarmenReader::new(source, count))),
+        Some(LogFormat::Rosbag2Sqlite) => Err(LogError::NeedsFile(LogFormat::Rosbag2Sqlite)),
         // Ingest frames come over a WebSocket, never as a byte stream.
         None | Some(LogFormat::Ingest) if head.is_empty() => Err(LogError::Empty),
         None | Some(LogFormat::Ingest) => Err(LogError::UnknownFormat {

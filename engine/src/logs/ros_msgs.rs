@@ -1,7 +1,7 @@
 //! Decoding and encoding of the ROS message types the engine uses,
 //! generic over the wire encoding, and their ROS 2 schema texts.
 
-use super::wire::{CdrWriter, WireError, WireRead};
+use super::wire::{CdrReader, CdrWriter, WireError, WireRead};
 use super::{MessageData, StreamKind};
 use crate::sensor::{Imu, LaserScan, NavSatFix, Odometry, Quaternion, Transform, Vector3};
 
@@ -75,6 +75,19 @@ pub fn decode<W: WireRead>(
         }
         StreamKind::Other => (0, MessageData::Other(size)),
     })
+}
+
+/// Decodes a ROS 2 message (CDR, with its encapsulation header) of `kind`
+/// read from `topic`, timed by its header stamp, or by `log_time_ns` (the
+/// time the log or the stream gives it) when it has none.
+pub fn decode_cdr(
+    kind: StreamKind,
+    topic: &str,
+    payload: &[u8],
+    log_time_ns: i64,
+) -> Result<(i64, MessageData), WireError> {
+    let (stamp, data) = decode(kind, topic, &mut CdrReader::new(payload)?, payload.len())?;
+    Ok((if stamp > 0 { stamp } else { log_time_ns }, data))
 }
 
 fn vector3<W: WireRead>(w: &mut W) -> Result<Vector3, WireError> {

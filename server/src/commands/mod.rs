@@ -61,14 +61,14 @@ pub fn run_walls(
     )
 }
 
-/// Opens a log file (or standard input for `-`) with format detection.
+/// Opens a log file, a ROS 2 bag directory, or standard input for `-`,
+/// with format detection.
 pub fn open_log(path: &Path) -> anyhow::Result<Box<dyn LogReader>> {
     if path == Path::new("-") {
         return Ok(logs::open(std::io::stdin())?);
     }
-    let file =
-        std::fs::File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
-    logs::open(file).with_context(|| format!("cannot read {}", path.display()))
+    std::fs::metadata(path).with_context(|| format!("cannot open {}", path.display()))?;
+    logs::open_path(path).with_context(|| format!("cannot read {}", path.display()))
 }
 
 /// Writes a file atomically: a temporary file beside it, fsync, rename.

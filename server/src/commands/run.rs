@@ -228,7 +228,7 @@ pub fn run_to_dir(
 ) -> anyhow::Result<(slam::RunResult, Summary)> {
     reset_peak_rss();
     let reader = super::open_log(log)?;
-    let total = std::fs::metadata(log).map(|m| m.len()).unwrap_or(0);
+    let total = mapwright_engine::logs::size_on_disk(log);
     let bar = if quiet {
         indicatif::ProgressBar::hidden()
     } else {

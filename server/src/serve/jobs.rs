@@ -4,12 +4,13 @@
 
 use std::collections::HashMap;
 use std::io::Read;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::Instant;
 
 use axum::body::Bytes;
-use mapwright_engine::logs::{self, LogReader, ingest::IngestReader};
+use mapwright_engine::logs::{self, LogFormat, LogReader, ingest::IngestReader};
 use mapwright_engine::slam::{Event, SlamConfig};
 use serde::Serialize;
 use tokio::sync::{broadcast, mpsc};
@@ -127,18 +128,10 @@ impl Source {
     /// upload its handler has not yet renamed into place (the engine reads
     /// each chunk only after it is written, so once the engine is done the
     /// file holds all it read).
-    pub fn stored(dir: &std::path::Path, partial: bool) -> Option<(Self, Option<u64>)> {
-        let names: &[&str] = if partial {
-            // The rename may fall between two attempts.
-            &["log", "log.part", "log"]
-        } else {
-            &["log"]
-        };
-        for name in names {
-            if let Ok(file) = std::fs::File::open(dir.join(name)) {
-                let size = file.metadata().map(|m| m.len()).ok();
-                return Some((Self::Bytes(Box::new(file)), size));
-            }
+    pub fn stored(dir: &Path, partial: bool) -> Option<(Self, Option<u64>)> {
+        if let Some((file, _)) = stored_log(dir, partial) {
+            let size = file.metadata().map(|m| m.len()).ok();
+            return Some((Self::Bytes(Box::new(file)), size));
         }
         let bytes = std::fs::read(dir.join(super::api::INGEST_FILE)).ok()?;
         let size = bytes.len() as u64;
@@ -167,12 +160,84 @@ impl Source {
         }
     }
 
-    /// A reader over the source (format detected for bytes).
-    fn reader(self) -> anyhow::Result<Box<dyn LogReader>> {
+    /// A reader over the source (format detected for bytes). A rosbag2
+    /// sqlite3 log, which SQLite reads from a file, is taken to its end (an
+    /// upload stores each chunk before the engine reads it) and then read
+    /// from the session's stored copy in `dir`, metered as [`Metered`] meters
+    /// bytes.
+    fn reader(
+        self,
+        dir: &Path,
+        cancel: &Arc<AtomicBool>,
+        consumed: &Arc<AtomicU64>,
+    ) -> anyhow::Result<Box<dyn LogReader>> {
         Ok(match self {
-            Self::Bytes(inner) => logs::open(inner)?,
+            Self::Bytes(mut inner) => {
+                let mut head = Vec::new();
+                (&mut inner).take(16).read_to_end(&mut head)?;
+                if logs::detect_format(&head) != Some(LogFormat::Rosbag2Sqlite) {
+                    return Ok(logs::open(std::io::Cursor::new(head).chain(inner))?);
+                }
+                std::io::copy(&mut inner, &mut std::io::sink())?;
+                let (_, path) = stored_log(dir, true)
+                    .ok_or_else(|| anyhow::anyhow!("the session has no stored log"))?;
+                consumed.store(0, Ordering::Relaxed);
+                Box::new(MeteredReader {
+                    inner: logs::open_path(&path)?,
+                    cancel: cancel.clone(),
+                    consumed: consumed.clone(),
+                })
+            }
             Self::Frames(frames) => Box::new(IngestReader::new(frames)),
         })
+    }
+}
+
+/// The log file a session stored in `dir` and its path; `partial` also
+/// takes an upload its handler has not yet renamed into place.
+fn stored_log(dir: &Path, partial: bool) -> Option<(std::fs::File, PathBuf)> {
+    let names: &[&str] = if partial {
+        // The rename may fall between two attempts.
+        &["log", "log.part", "log"]
+    } else {
+        &["log"]
+    };
+    names.iter().find_map(|name| {
+        let path = dir.join(name);
+        std::fs::File::open(&path).ok().map(|file| (file, path))
+    })
+}
+
+/// [`Metered`] for a log read from a file rather than a byte source: what
+/// it has read is its own count, and it fails once the session is
+/// cancelled.
+struct MeteredReader {
+    inner: Box<dyn LogReader>,
+    cancel: Arc<AtomicBool>,
+    consumed: Arc<AtomicU64>,
+}
+
+impl LogReader for MeteredReader {
+    fn format(&self) -> LogFormat {
+        self.inner.format()
+    }
+    fn streams(&self) -> &[logs::StreamInfo] {
+        self.inner.streams()
+    }
+    fn next_message(&mut self) -> logs::Result<Option<logs::Message>> {
+        if self.cancel.load(Ordering::Relaxed) {
+            return Err(logs::LogError::Io {
+                offset: self.inner.bytes_read(),
+                source: std::io::Error::other("the session was cancelled"),
+            });
+        }
+        let next = self.inner.next_message();
+        self.consumed
+            .store(self.inner.bytes_read(), Ordering::Relaxed);
+        next
+    }
+    fn bytes_read(&self) -> u64 {
+        self.inner.bytes_read()
     }
 }
 
@@ -374,9 +439,10 @@ impl Jobs {
         job: &Job,
     ) -> anyhow::Result<serde_json::Value> {
         let started = Instant::now();
+        let dir = self.store.dir(id);
         let reader = source
             .metered(job.cancel.clone(), job.consumed.clone())
-            .reader()?;
+            .reader(&dir, &job.cancel, &job.consumed)?;
         let store = &self.store;
         let sink = |e: &Event| {
             {
@@ -427,12 +493,12 @@ impl Jobs {
             }
         };
         // The map entropy reads the stored log again once the run is done.
-        let dir = store.dir(id);
+        let unmetered = (Arc::default(), Arc::default());
         let reopen = || {
             Source::stored(&dir, true)
                 .ok_or_else(|| anyhow::anyhow!("the session has no stored log"))?
                 .0
-                .reader()
+                .reader(&dir, &unmetered.0, &unmetered.1)
         };
         let (result, summary) = map_log(
             reader,
