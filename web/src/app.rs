@@ -346,7 +346,7 @@ impl App {
             // rasteriser), which starves the socket: the map shows once
             // the snapshot is in.
             let placeholder = if self.selected.is_none() {
-                Some("Select a session, or upload a log (ROS 2 MCAP, ROS 1 bag, CARMEN).".into())
+                Some("Select a session, or upload a log (ROS 2 bag: .mcap or .db3; ROS 1 bag; CARMEN).".into())
             } else {
                 (!self.live.snapshot_done).then(|| {
                     format!(

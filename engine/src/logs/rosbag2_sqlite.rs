@@ -31,14 +31,17 @@ type Row = (i64, i64, i64, Option<Vec<u8>>, i64);
 pub struct Rosbag2SqliteReader {
     db: Connection,
     streams: Vec<StreamInfo>,
-    /// Topic id → stream index and whether its messages are CDR.
-    by_topic: HashMap<i64, (usize, bool)>,
+    /// Topic id → stream index.
+    by_topic: HashMap<i64, usize>,
     page: std::collections::VecDeque<Row>,
     last_id: i64,
     done: bool,
     /// The file's size and the last message id, for progress.
     file_bytes: u64,
     max_id: i64,
+    /// The page query: payloads only of the topics decoded, so a bag's
+    /// camera or point-cloud messages are counted without being read.
+    query: String,
 }
 
 fn malformed(location: impl Into<String>, message: impl std::fmt::Display) -> LogError {
@@ -56,6 +59,7 @@ impl Rosbag2SqliteReader {
         let db = Connection::open_with_flags(path, flags).map_err(|e| malformed("file", e))?;
         let mut streams = Vec::new();
         let mut by_topic = HashMap::new();
+        let mut decoded = Vec::new();
         {
             let mut topics = db
                 .prepare("SELECT id, name, type, serialization_format FROM topics ORDER BY id")
@@ -79,7 +83,10 @@ impl Rosbag2SqliteReader {
                 } else {
                     StreamKind::Other
                 };
-                by_topic.insert(id, (streams.len(), cdr));
+                if kind != StreamKind::Other {
+                    decoded.push(id);
+                }
+                by_topic.insert(id, streams.len());
                 streams.push(StreamInfo {
                     id: streams.len(),
                     topic,
@@ -101,17 +108,14 @@ impl Rosbag2SqliteReader {
             done: false,
             file_bytes: std::fs::metadata(path).map_or(0, |m| m.len()),
             max_id: max_id.unwrap_or(0),
+            query: page_query(&decoded),
         })
     }
 
     fn fetch(&mut self) -> Result<()> {
         let mut q = self
             .db
-            .prepare_cached(
-                "SELECT id, topic_id, timestamp, \
-                 CASE WHEN length(data) <= ?2 THEN data END, length(data) \
-                 FROM messages WHERE id > ?1 ORDER BY id LIMIT ?3",
-            )
+            .prepare_cached(&self.query)
             .map_err(|e| malformed("messages table", e))?;
         let rows = q
             .query_map((self.last_id, MAX_RECORD_BYTES as i64, PAGE), |r| {
@@ -126,6 +130,18 @@ impl Rosbag2SqliteReader {
         self.done = self.page.len() < PAGE as usize;
         Ok(())
     }
+}
+
+/// Rows after `?1`, at most `?3` of them in id order, with the payloads of
+/// the `decoded` topics up to `?2` bytes.
+fn page_query(decoded: &[i64]) -> String {
+    let ids: Vec<String> = decoded.iter().map(i64::to_string).collect();
+    format!(
+        "SELECT id, topic_id, timestamp, \
+         CASE WHEN topic_id IN ({}) AND length(data) <= ?2 THEN data END, length(data) \
+         FROM messages WHERE id > ?1 ORDER BY id LIMIT ?3",
+        ids.join(",")
+    )
 }
 
 impl LogReader for Rosbag2SqliteReader {
@@ -146,28 +162,32 @@ impl LogReader for Rosbag2SqliteReader {
         };
         self.last_id = id;
         let location = || format!("message id {id}");
-        let Some(data) = data else {
-            return Err(malformed(
-                location(),
-                format!("{len} bytes, over the {MAX_RECORD_BYTES}-byte limit"),
-            ));
-        };
-        let Some(&(stream, cdr)) = self.by_topic.get(&topic_id) else {
+        let Some(&stream) = self.by_topic.get(&topic_id) else {
             return Err(malformed(
                 location(),
                 format!("topic id {topic_id} is not in the topics table"),
             ));
         };
         let info = &self.streams[stream];
-        let (time_ns, data) = if cdr {
-            ros_msgs::decode_cdr(info.kind, &info.topic, &data, time_ns).map_err(|e| {
-                malformed(
+        let (time_ns, data) = match data {
+            _ if info.kind == StreamKind::Other => (
+                time_ns,
+                MessageData::Other(usize::try_from(len).unwrap_or(0)),
+            ),
+            Some(data) => {
+                ros_msgs::decode_cdr(info.kind, &info.topic, &data, time_ns).map_err(|e| {
+                    malformed(
+                        location(),
+                        format!("{} on {}: {e}", info.message_type, info.topic),
+                    )
+                })?
+            }
+            None => {
+                return Err(malformed(
                     location(),
-                    format!("{} on {}: {e}", info.message_type, info.topic),
-                )
-            })?
-        } else {
-            (time_ns, MessageData::Other(data.len()))
+                    format!("{len} bytes, over the {MAX_RECORD_BYTES}-byte limit"),
+                ));
+            }
         };
         Ok(Some(Message {
             stream,
@@ -243,7 +263,8 @@ mod tests {
         let rows: Vec<_> = (0..n as i64)
             .map(|i| {
                 if i % 10 == 3 {
-                    (2, 7 + i, vec![0, 1, 0, 0, 2, 0, 0, 0, b'h', 0])
+                    // Not even CDR: a topic not decoded is not read.
+                    (2, 7 + i, vec![0xff; 10])
                 } else {
                     (
                         1,
@@ -276,7 +297,7 @@ mod tests {
                     // The header stamp, or the row's time when it has none.
                     assert_eq!(m.time_ns, if i % 2 == 0 { 5_000 + i } else { 1_000 + i });
                 }
-                MessageData::Other(_) => assert_eq!((m.stream, m.time_ns), (1, 7 + i)),
+                MessageData::Other(n) => assert_eq!((m.stream, m.time_ns, *n), (1, 7 + i, 10)),
                 d => panic!("{d:?}"),
             }
         }
