@@ -295,7 +295,14 @@ pub async fn upload(
             let _ = tokio::fs::remove_file(&partial).await;
             return Err(too_large(app.max_upload_bytes));
         }
+        // Flushed, so the chunk is in the file before the engine reads it:
+        // tokio's `write_all` returns with the write still in flight, and a
+        // run that reads the stored log (a `.db3`, the map entropy) must
+        // find every byte the engine was given.
         file.write_all(&chunk)
+            .await
+            .map_err(|e| anyhow::anyhow!("cannot store the log: {e}"))?;
+        file.flush()
             .await
             .map_err(|e| anyhow::anyhow!("cannot store the log: {e}"))?;
         // The engine stops listening when it fails on bad input; the upload

@@ -83,7 +83,9 @@ async fn receive(
         }
         let mut record = Vec::with_capacity(frame.len() + 4);
         super::frame_file::append(&mut record, &frame);
+        // Flushed before the engine gets the frame (see the upload's handler).
         file.write_all(&record).await?;
+        file.flush().await?;
         if tx.send(Ok(frame)).await.is_err() {
             // The engine stopped on bad input; its error is the session's.
             let _ = socket.send(Message::Close(None)).await;
