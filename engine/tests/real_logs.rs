@@ -123,6 +123,16 @@ fn ros1_and_ros2_demo_hold_the_same_scans() {
     let ta: Vec<i64> = bag.iter().map(|m| m.time_ns).collect();
     let tb: Vec<i64> = mcap.iter().map(|m| m.time_ns).collect();
     assert_eq!(ta, tb);
+    // The same as a bag directory, whose metadata.yaml names the file
+    // demo_ros2.mcap (its name as rosbags wrote it), not demo.mcap.
+    let dir = read_all(
+        logs::open_path(&common::data("ros2-mcap-ccny-demo"))
+            .expect("opens")
+            .as_mut(),
+    );
+    assert_eq!(scan_ranges(&dir), b);
+    let td: Vec<i64> = dir.iter().map(|m| m.time_ns).collect();
+    assert_eq!(td, tb);
 }
 
 #[test]

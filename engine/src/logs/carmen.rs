@@ -592,12 +592,7 @@ mod tests {
     use std::f64::consts::FRAC_PI_2;
 
     fn read_all(log: &str) -> Result<Vec<Message>> {
-        let mut r = logs::open(log.as_bytes())?;
-        let mut out = Vec::new();
-        while let Some(m) = r.next_message()? {
-            out.push(m);
-        }
-        Ok(out)
+        logs::read_all(logs::open(log.as_bytes())?)
     }
 
     #[test]

@@ -298,6 +298,16 @@ fn open_detected<'a, R: BufRead + Send + 'a>(
     }
 }
 
+/// Every message of a reader, for tests.
+#[cfg(test)]
+pub(crate) fn read_all(mut r: Box<dyn LogReader + '_>) -> Result<Vec<Message>> {
+    let mut out = Vec::new();
+    while let Some(m) = r.next_message()? {
+        out.push(m);
+    }
+    Ok(out)
+}
+
 /// Peeks at up to [`SNIFF_BYTES`] without consuming them.
 fn fill_head<R: BufRead>(r: &mut R) -> Result<Vec<u8>> {
     // `fill_buf` may return a short slice from a slow source (an upload

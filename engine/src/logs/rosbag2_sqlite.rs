@@ -247,12 +247,7 @@ mod tests {
     }
 
     fn read_all(path: &Path) -> Result<Vec<Message>> {
-        let mut r = Rosbag2SqliteReader::open(path)?;
-        let mut out = Vec::new();
-        while let Some(m) = r.next_message()? {
-            out.push(m);
-        }
-        Ok(out)
+        crate::logs::read_all(Box::new(Rosbag2SqliteReader::open(path)?))
     }
 
     #[test]
