@@ -273,6 +273,16 @@ def test_an_uploaded_sqlite3_bag_maps_as_the_cli_maps_it(server, mapwright, data
     assert status == 202 and server.wait(sid)["state"] == "finished"
     assert server.request("GET", f"/api/sessions/{sid}/trajectory.tum")[1] == expected
 
+    # Cut short (a dropped connection, a full disk): the session fails saying
+    # where the file broke, and the finished one keeps its results.
+    cut = server.create("cut humble bag")
+    half = db3.read_bytes()[: db3.stat().st_size // 2]
+    status, _ = server.request("PUT", f"/api/sessions/{cut}/log", half, AUTH)
+    assert status == 202
+    s = server.wait(cut)
+    assert s["state"] == "failed" and "malformed" in s["error"], s
+    assert server.request("GET", f"/api/sessions/{sid}/trajectory.tum")[1] == expected
+
 
 def test_upload_limit_answers_413(tmp_path):
     s = Server(tmp_path / "data", "--max-upload-bytes", "100000")

@@ -335,4 +335,50 @@ mod tests {
         std::fs::write(&not_sqlite, b"SQLite format 3\0 but not really").unwrap();
         assert!(Rosbag2SqliteReader::open(&not_sqlite).is_err());
     }
+
+    /// A truncated upload or a damaged disk: every cut and every flipped byte
+    /// reads to an end or to an error, never a panic, and a cut file yields
+    /// only messages the whole one holds, in its order.
+    #[test]
+    fn damaged_files_read_to_an_end_or_an_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let whole = dir.path().join("whole.db3");
+        let rows: Vec<_> = (0..1500)
+            .map(|i| (1 + i % 2, i, scan(i, i as f32)))
+            .collect();
+        bag(&whole, &rows);
+        let truth = read_all(&whole).unwrap();
+        let bytes = std::fs::read(&whole).unwrap();
+        assert!(
+            bytes.len() > 30 * 4096,
+            "{} bytes: too few pages",
+            bytes.len()
+        );
+
+        let damaged = dir.path().join("damaged.db3");
+        let (mut errors, mut reads) = (0, 0);
+        for cut in (0..bytes.len()).step_by(1531) {
+            std::fs::write(&damaged, &bytes[..cut]).unwrap();
+            match Rosbag2SqliteReader::open(&damaged)
+                .and_then(|r| crate::logs::read_all(Box::new(r)))
+            {
+                Ok(got) => {
+                    // Rows come in id order: what a cut file gives is a
+                    // subsequence of the whole file's messages.
+                    let mut rest = truth.iter();
+                    assert!(got.iter().all(|m| rest.any(|t| t == m)), "cut at {cut}");
+                    reads += 1;
+                }
+                Err(_) => errors += 1,
+            }
+        }
+        assert!(errors > 0, "no cut was noticed ({reads} read)");
+        for at in (0..bytes.len()).step_by(997) {
+            let mut flipped = bytes.clone();
+            flipped[at] ^= 0x5a;
+            std::fs::write(&damaged, &flipped).unwrap();
+            let _ = Rosbag2SqliteReader::open(&damaged)
+                .and_then(|r| crate::logs::read_all(Box::new(r)));
+        }
+    }
 }
