@@ -11,14 +11,16 @@ secs=${1:-60}
 command -v cargo-fuzz >/dev/null || cargo install cargo-fuzz --locked
 export RUSTC_BOOTSTRAP=1
 data=../../shared/data
-mkdir -p corpus/mcap corpus/ros1_bag corpus/carmen
+mkdir -p corpus/mcap corpus/ros1_bag corpus/carmen corpus/ingest
 for f in $data/ros2-mcap-ccny-demo/demo.mcap; do head -c 65536 "$f" > corpus/mcap/demo.head; done
 for f in $data/ros1-ccny-laser-scan-matcher-demo/demo.bag $data/ros1-robot-localization-husky/test1.bag; do
   head -c 65536 "$f" > "corpus/ros1_bag/$(basename "$(dirname "$f")").head"; done
 # (zcat dies of SIGPIPE when head has enough: not an error here.)
 (zcat $data/aces/aces.clf.gz || true) | head -c 32768 > corpus/carmen/aces.head
 (zcat $data/mit-csail/mit-csail.clf.gz || true) | head -c 32768 > corpus/carmen/csail.head
-for target in mcap ros1_bag carmen; do
+# ingest starts from nothing: its CDR decoding is the MCAP seeds' (the same
+# decoder), what it adds is the framing, which the fuzzer finds by itself.
+for target in mcap ros1_bag carmen ingest; do
   log=$(mktemp)
   status=ok
   cargo fuzz run "$target" "corpus/$target" -- -max_total_time="$secs" -rss_limit_mb=2048 -max_len=262144 -print_final_stats=1 \

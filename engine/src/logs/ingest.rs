@@ -130,6 +130,20 @@ impl<I: Iterator<Item = std::io::Result<Vec<u8>>> + Send> LogReader for IngestRe
                     let (Some(topic), Some(message_type)) = (string(&mut b), string(&mut b)) else {
                         return Err(self.err("truncated channel frame"));
                     };
+                    // A repeated announcement (a bridge that restarts) is
+                    // fine; a changed one would relabel the messages before
+                    // it, and new streams without end would grow the reader.
+                    if let Some(&known) = self.channels.get(&channel) {
+                        let s = &self.streams[known];
+                        if (&s.topic, &s.message_type) == (&topic, &message_type) {
+                            continue;
+                        }
+                        return Err(self.err(format!(
+                            "channel {channel} announced as {message_type} on {topic}, \
+                             but it is {} on {}",
+                            s.message_type, s.topic
+                        )));
+                    }
                     let id = self.streams.len();
                     self.streams.push(StreamInfo {
                         id,
@@ -199,6 +213,14 @@ mod tests {
     }
 
     #[test]
+    fn a_channel_announced_again_the_same_way_is_one_stream() {
+        let ch = channel_frame(7, "/scan", ros_msgs::LASER_SCAN);
+        let mut r = IngestReader::new(vec![ch.clone(), ch.clone(), ch].into_iter().map(Ok));
+        assert!(r.next_message().unwrap().is_none());
+        assert_eq!(r.streams().len(), 1);
+    }
+
+    #[test]
     fn bad_frames_are_clear_errors() {
         let cases: Vec<(Vec<Vec<u8>>, &str)> = vec![
             (vec![vec![1, 1]], "shorter"),
@@ -216,6 +238,13 @@ mod tests {
                 "LaserScan",
             ),
             (vec![vec![1, 9, 0, 0]], "kind 9"),
+            (
+                vec![
+                    channel_frame(4, "/scan", ros_msgs::LASER_SCAN),
+                    channel_frame(4, "/odom", ros_msgs::ODOMETRY),
+                ],
+                "channel 4 announced as nav_msgs/msg/Odometry on /odom, but it is sensor_msgs/msg/LaserScan on /scan",
+            ),
         ];
         for (frames, expected) in cases {
             let mut r = IngestReader::new(frames.into_iter().map(Ok));
