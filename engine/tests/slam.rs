@@ -220,6 +220,68 @@ fn time_going_backwards_and_huge_scans_do_not_break_the_run() {
     );
 }
 
+/// The sample's first `seconds`, every pose after `from` s (the robot's,
+/// the odometry's) moved `jump` metres along x.
+fn jumped_excerpt(seconds: f64, from: f64, jump: f64) -> Vec<u8> {
+    let text = String::from_utf8(sample_excerpt(seconds)).unwrap();
+    let lines: Vec<String> = text
+        .lines()
+        .map(|l| {
+            let mut f: Vec<String> = l.split_whitespace().map(str::to_string).collect();
+            let fields = match f.first().map(String::as_str) {
+                Some("FLASER") => {
+                    let n: usize = f[1].parse().unwrap();
+                    vec![2 + n, 2 + n + 3]
+                }
+                Some("ODOM") => vec![1],
+                _ => vec![],
+            };
+            if !fields.is_empty() && f[f.len() - 3].parse::<f64>().unwrap() >= 70.18 + from {
+                for i in fields {
+                    f[i] = (f[i].parse::<f64>().unwrap() + jump).to_string();
+                }
+            }
+            f.join(" ")
+        })
+        .collect();
+    (lines.join("\n") + "\n").into_bytes()
+}
+
+#[test]
+fn a_pose_that_jumps_away_keeps_the_map_before_it() {
+    // Before, a 1 km jump grew a submap's grid past i32 cells (a panic, or
+    // an abort on the allocation); a farther one overflowed the matcher.
+    let before = run(&sample_excerpt(40.0), &SlamConfig::default()).unwrap();
+    for jump in [1e3, 1e9, 1e300] {
+        let mut warnings = Vec::new();
+        let mut sink = |e: &slam::Event| {
+            if let slam::Event::Warning { message } = e {
+                warnings.push(message.clone());
+            }
+        };
+        let log = jumped_excerpt(80.0, 40.0, jump);
+        let r = slam::run_log(
+            logs::open(&log[..]).unwrap(),
+            &SlamConfig::default(),
+            &mut sink,
+        )
+        .unwrap();
+        assert!(
+            warnings.iter().any(|w| w.contains("the pose jumped")),
+            "{jump}: {warnings:?}"
+        );
+        // Every scan after the jump is skipped: the nodes are those before.
+        let times = |r: &slam::RunResult| r.trajectory.iter().map(|n| n.0).collect::<Vec<_>>();
+        assert_eq!(times(&r), times(&before), "{jump}");
+        assert!(r.skipped_scans > 100, "{jump}: {}", r.skipped_scans);
+        let map = r.map();
+        assert_eq!((map.width, map.height), {
+            let m = before.map();
+            (m.width, m.height)
+        });
+    }
+}
+
 #[test]
 fn the_aukf_motion_model_fuses_every_pose_and_predicts_with_the_odometry_without_an_imu() {
     let config = SlamConfig {

@@ -27,8 +27,15 @@ pub struct OccupancyMap {
     pub cells: Vec<f32>,
 }
 
+/// Most cells a merged map holds: 11 585 a side, 580 m square at 5 cm (and
+/// 640 MiB while merging).
+pub const MAX_MAP_CELLS: usize = 1 << 27;
+
 /// Merges submaps placed at `global_poses[i]` (the pose of submap `i`'s
-/// frame) into one grid by summing the log-odds of their known cells.
+/// frame) into one grid by summing the log-odds of their known cells. A map
+/// that would hold more than [`MAX_MAP_CELLS`] at `resolution` is merged at
+/// the finest power-of-two multiple of it that fits (its `resolution` says
+/// which).
 pub fn merge(submaps: &[&Submap], global_poses: &[Rigid2], resolution: f64) -> OccupancyMap {
     // Grid-frame (local) coordinates → global: G · L⁻¹.
     let to_global: Vec<Rigid2> = submaps
@@ -57,7 +64,11 @@ pub fn merge(submaps: &[&Submap], global_poses: &[Rigid2], resolution: f64) -> O
             }
         }
     }
-    if !lo.x.is_finite() {
+    // (No known cell, or poses the optimiser lost: NaN or infinite.)
+    if ![lo.x, lo.y, hi.x - lo.x, hi.y - lo.y]
+        .iter()
+        .all(|v| v.is_finite())
+    {
         return OccupancyMap {
             resolution,
             origin: (0.0, 0.0),
@@ -65,6 +76,13 @@ pub fn merge(submaps: &[&Submap], global_poses: &[Rigid2], resolution: f64) -> O
             height: 0,
             cells: vec![],
         };
+    }
+    let cells = |resolution: f64| {
+        (((hi.x - lo.x) / resolution).ceil() + 1.0) * (((hi.y - lo.y) / resolution).ceil() + 1.0)
+    };
+    let mut resolution = resolution;
+    while cells(resolution) > MAX_MAP_CELLS as f64 {
+        resolution *= 2.0;
     }
     let width = ((hi.x - lo.x) / resolution).ceil() as usize + 1;
     let height = ((hi.y - lo.y) / resolution).ceil() as usize + 1;
@@ -210,6 +228,35 @@ mod tests {
     use super::*;
     use crate::geometry::rigid;
     use crate::grid::{ProbabilityGrid, submaps::Submap};
+
+    #[test]
+    fn a_map_too_large_to_hold_is_merged_coarser() {
+        let submap = |x: f64| {
+            let mut grid = ProbabilityGrid::new(Point2::new(x, 0.0), 0.05, 20, 20);
+            grid.set_probability_at(&Point2::new(x, 0.0), 0.9);
+            Submap {
+                id: 0,
+                local_pose: rigid(0.0, 0.0, 0.0),
+                grid: std::sync::Arc::new(grid),
+                num_range_data: 1,
+                finished: true,
+            }
+        };
+        let (near, far) = (submap(0.0), submap(0.0));
+        let at = |x: f64| [rigid(0.0, 0.0, 0.0), rigid(x, x, 0.0)];
+        // 100 m apart, a cell each: 100.05 m at 5 cm, as asked.
+        let map = merge(&[&near, &far], &at(100.0), 0.05);
+        assert_eq!((map.resolution, map.width), (0.05, 2002));
+        // A pose 10 km off (a jump the submaps survived): 0.05 · 2⁵ = 1.6 m
+        // cells, the finest that fit, with both submaps' cells on the map.
+        let map = merge(&[&near, &far], &at(10_000.0), 0.05);
+        assert_eq!(map.resolution, 1.6);
+        assert!(map.width * map.height <= MAX_MAP_CELLS, "{}", map.width);
+        assert_eq!(map.cells.iter().filter(|&&p| p > 0.65).count(), 2);
+        // Poses the optimiser lost: an empty map, not an allocation.
+        let map = merge(&[&near, &far], &at(f64::INFINITY), 0.05);
+        assert_eq!((map.width, map.height), (0, 0));
+    }
 
     #[test]
     fn merge_places_cells_at_their_global_pose() {

@@ -51,11 +51,7 @@ impl RangeDataInserter {
 
     /// Inserts `data`, given in the grid's frame, growing the grid as needed.
     pub fn insert(&self, data: &RangeData, grid: &mut ProbabilityGrid) {
-        grid.grow_to_include_points(
-            std::iter::once(data.origin)
-                .chain(data.returns.iter().copied())
-                .chain(data.misses.iter().copied()),
-        );
+        grid.grow_to_include_points(data.points());
         let limits = *grid.limits();
         for p in &data.returns {
             grid.apply(limits.cell_of(p), &self.hit);

@@ -13,6 +13,11 @@ pub const MIN_PROBABILITY: f32 = 0.1;
 /// Highest probability a cell can hold (Cartographer's kMaxProbability).
 pub const MAX_PROBABILITY: f32 = 0.9;
 
+/// Most cells a grid spans along either axis: 640 m at Cartographer's
+/// 5 cm, 312 MiB. A submap that would grow past it holds a pose that jumped
+/// (a reset or damaged odometry): its points are left out, never allocated.
+pub const MAX_SIDE_CELLS: i32 = 12_800;
+
 const UNKNOWN: u16 = 0;
 const UPDATE_MARKER: u16 = 1 << 15;
 const MAX_VALUE: u16 = UPDATE_MARKER - 1;
@@ -21,8 +26,12 @@ const MAX_VALUE: u16 = UPDATE_MARKER - 1;
 /// no rounding instruction, and this runs for every point of every candidate).
 #[inline]
 pub fn floor_i32(v: f64) -> i32 {
-    let i = v as i32;
-    if f64::from(i) > v { i - 1 } else { i }
+    let i = v as i32; // saturates, so far points stay far and NaN is 0
+    if f64::from(i) > v {
+        i.saturating_sub(1)
+    } else {
+        i
+    }
 }
 
 /// Integer cell coordinates; x grows with world x, y with world y.
@@ -282,23 +291,47 @@ impl ProbabilityGrid {
         grew
     }
 
-    fn grow_to_include(&mut self, c: CellIndex) -> bool {
-        if self.limits.contains(c) {
-            return false;
-        }
+    /// Whether the grid can grow to include every point within
+    /// [`MAX_SIDE_CELLS`] (it does not grow).
+    pub fn can_include(&self, points: impl IntoIterator<Item = Point2<f64>>) -> bool {
+        points
+            .into_iter()
+            .all(|p| self.growth_for(self.limits.cell_of(&p)).is_some())
+    }
+
+    /// The size `(width, height)` and the shift `(dx, dy)` of the old cells
+    /// that would include `c`, doubling as often as needed with the old grid
+    /// centred; `None` past [`MAX_SIDE_CELLS`].
+    fn growth_for(&self, c: CellIndex) -> Option<(i32, i32, i32, i32)> {
         let (mut w, mut h) = (self.limits.width, self.limits.height);
         let (mut dx, mut dy) = (0, 0); // new cells added below / left
         loop {
-            let (cx, cy) = (c.0 + dx, c.1 + dy);
-            if cx >= 0 && cy >= 0 && cx < w && cy < h {
-                break;
+            let (cx, cy) = (
+                i64::from(c.0) + i64::from(dx),
+                i64::from(c.1) + i64::from(dy),
+            );
+            if cx >= 0 && cy >= 0 && cx < i64::from(w) && cy < i64::from(h) {
+                return Some((w, h, dx, dy));
             }
-            // Double the size, keeping the old grid centred.
+            if w.max(h) > MAX_SIDE_CELLS / 2 {
+                return None;
+            }
             dx += w / 2;
             dy += h / 2;
             w *= 2;
             h *= 2;
         }
+    }
+
+    /// Grows the grid to include `c` if it can (see [`Self::growth_for`]);
+    /// whether it grew.
+    fn grow_to_include(&mut self, c: CellIndex) -> bool {
+        if self.limits.contains(c) {
+            return false;
+        }
+        let Some((w, h, dx, dy)) = self.growth_for(c) else {
+            return false;
+        };
         let mut cells = vec![UNKNOWN; (w * h) as usize];
         for y in 0..self.limits.height {
             let src = (y * self.limits.width) as usize;
@@ -423,6 +456,30 @@ mod tests {
         }
         assert!((g.probability(c).unwrap() - MIN_PROBABILITY).abs() < 1e-6);
         assert!(!g.apply((10, 0), &hit));
+    }
+
+    #[test]
+    fn a_grid_grows_no_further_than_its_cap() {
+        // 100 cells of 5 cm centred on the origin, doubled up to 12 800
+        // cells: ±320 m.
+        let mut g = ProbabilityGrid::new(Point2::origin(), 0.05, 100, 100);
+        for far in [
+            Point2::new(330.0, 0.0),
+            Point2::new(0.0, -1e9),
+            Point2::new(-1e300, 1e300),
+        ] {
+            assert!(!g.can_include([far]), "{far}");
+            assert!(!g.grow_to_include_points([far]), "{far}");
+            assert_eq!(g.limits().width, 100);
+        }
+        let near = Point2::new(300.0, -300.0);
+        assert!(g.can_include([near]));
+        assert!(g.grow_to_include_points([near]));
+        assert_eq!(
+            (g.limits().width, g.limits().height),
+            (MAX_SIDE_CELLS, MAX_SIDE_CELLS)
+        );
+        assert!(g.limits().contains(g.limits().cell_of(&near)));
     }
 
     #[test]

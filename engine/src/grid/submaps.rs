@@ -65,6 +65,14 @@ pub struct InsertionResult {
     pub started: Option<usize>,
 }
 
+/// Range data a submap could not hold: a point lay farther from it than a
+/// grid may grow (the pose jumped).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BeyondSubmap {
+    /// The submap.
+    pub submap: usize,
+}
+
 /// A submap marked finished, its grid cropped to what it saw.
 fn finish(mut submap: Submap) -> Arc<Submap> {
     submap.finished = true;
@@ -103,15 +111,27 @@ impl ActiveSubmaps {
         &self.submaps
     }
 
-    /// Inserts range data given in the local frame.
-    pub fn insert(&mut self, data: &RangeData) -> InsertionResult {
+    /// Inserts range data given in the local frame; changes nothing and
+    /// names the submap if one could not hold it within
+    /// [`MAX_SIDE_CELLS`](super::probability_grid::MAX_SIDE_CELLS).
+    pub fn insert(&mut self, data: &RangeData) -> Result<InsertionResult, BeyondSubmap> {
         let mut result = InsertionResult::default();
-        if self
+        let new = self
             .submaps
             .last()
             .is_none_or(|s| s.num_range_data >= self.config.num_range_data)
-        {
-            self.start_submap(data.origin);
+            .then(|| ProbabilityGrid::new(data.origin, self.config.resolution, 100, 100));
+        let beyond = self
+            .submaps
+            .iter()
+            .map(|s| (s.id, &*s.grid))
+            .chain(new.as_ref().map(|g| (self.next_id, g)))
+            .find(|(_, g)| !g.can_include(data.points()));
+        if let Some((submap, _)) = beyond {
+            return Err(BeyondSubmap { submap });
+        }
+        if let Some(grid) = new {
+            self.start_submap(data.origin, grid);
             result.started = Some(self.next_id - 1);
         }
         for s in &mut self.submaps {
@@ -122,7 +142,7 @@ impl ActiveSubmaps {
         if self.submaps[0].num_range_data >= 2 * self.config.num_range_data {
             result.finished = Some(finish(self.submaps.remove(0)));
         }
-        result
+        Ok(result)
     }
 
     /// Finishes the active submaps, oldest first: the trajectory has ended,
@@ -131,18 +151,13 @@ impl ActiveSubmaps {
         self.submaps.drain(..).map(finish).collect()
     }
 
-    fn start_submap(&mut self, origin: Point2<f64>) {
-        // 100 × 100 cells to start, as Cartographer; the grid grows as needed.
-        let grid = Arc::new(ProbabilityGrid::new(
-            origin,
-            self.config.resolution,
-            100,
-            100,
-        ));
+    /// Starts a submap at `origin` with `grid`: 100 × 100 cells, as
+    /// Cartographer's, grown as needed.
+    fn start_submap(&mut self, origin: Point2<f64>, grid: ProbabilityGrid) {
         self.submaps.push(Submap {
             id: self.next_id,
             local_pose: rigid(origin.x, origin.y, 0.0),
-            grid,
+            grid: Arc::new(grid),
             num_range_data: 0,
             finished: false,
         });
@@ -169,7 +184,7 @@ mod tests {
         let mut finished = vec![];
         let mut into = vec![];
         for _ in 0..8 {
-            let r = a.insert(&data);
+            let r = a.insert(&data).unwrap();
             into.push(r.inserted_into.clone());
             if let Some(f) = r.finished {
                 finished.push((f.id, f.num_range_data));
@@ -180,5 +195,32 @@ mod tests {
         assert_eq!(into[6], vec![1, 2]);
         assert_eq!(finished, vec![(0, 6)]);
         assert_eq!(a.matching_submap().map(|s| s.id), Some(1));
+    }
+
+    #[test]
+    fn data_beyond_a_submap_changes_nothing() {
+        let mut a = ActiveSubmaps::new(SubmapsConfig::default());
+        let at = |x: f64| RangeData {
+            origin: Point2::new(x, 0.0),
+            returns: vec![Point2::new(x + 1.0, 0.0)],
+            misses: vec![],
+        };
+        a.insert(&at(0.0)).unwrap();
+        let grid = a.active()[0].grid.clone();
+        assert_eq!(a.insert(&at(1e4)).unwrap_err(), BeyondSubmap { submap: 0 });
+        assert_eq!(a.active().len(), 1);
+        assert_eq!(a.active()[0].num_range_data, 1);
+        assert!(
+            Arc::ptr_eq(&a.active()[0].grid, &grid),
+            "the grid was copied"
+        );
+        // A scan that is itself wider than a grid may grow, in a new submap.
+        let mut b = ActiveSubmaps::new(SubmapsConfig::default());
+        let wide = RangeData {
+            returns: vec![Point2::new(1e4, 0.0)],
+            ..at(0.0)
+        };
+        assert_eq!(b.insert(&wide).unwrap_err(), BeyondSubmap { submap: 0 });
+        assert!(b.active().is_empty());
     }
 }

@@ -25,4 +25,11 @@ impl RangeData {
             misses: self.misses.iter().map(|p| t * p).collect(),
         }
     }
+
+    /// Every point the data touches: the origin, the returns and the misses.
+    pub fn points(&self) -> impl Iterator<Item = Point2<f64>> + '_ {
+        std::iter::once(self.origin)
+            .chain(self.returns.iter().copied())
+            .chain(self.misses.iter().copied())
+    }
 }

@@ -66,10 +66,19 @@ pub struct PointCounts {
 }
 
 /// Why a scan was not used.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Skipped {
     /// No beam survived the range filter.
     NoReturns,
+    /// The scan, matched at `pose`, lay farther from an active submap than
+    /// a grid may grow: the pose had jumped (an odometry reset, a damaged
+    /// log), and inserting it would have grown the grid without bound.
+    BeyondSubmap {
+        /// The submap.
+        submap: usize,
+        /// The matched pose.
+        pose: Rigid2,
+    },
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -232,6 +241,13 @@ impl LocalSlam {
         if data.returns.is_empty() {
             return Err(Skipped::NoReturns);
         }
+        // A prediction farther than the submap's grid may grow has jumped:
+        // nothing there to match against (and cell indices would overflow),
+        // so the scan keeps it and is skipped at the insertion below.
+        let submap = self.submaps.matching_submap().filter(|s| {
+            s.grid
+                .can_include([Point2::from(prediction.translation.vector)])
+        });
         let returns = voxel_filter(&data.returns, self.cfg.voxel_filter_size);
         let misses = voxel_filter(&data.misses, self.cfg.voxel_filter_size);
         let mut points = PointCounts {
@@ -245,7 +261,7 @@ impl LocalSlam {
                 None,
             ),
             PointFilterKind::WeightedVoxel => {
-                let grid = self.submaps.matching_submap().map(|s| &*s.grid);
+                let grid = submap.map(|s| &*s.grid);
                 let (kept, unknown) = weighted_voxel_filter(
                     &returns,
                     grid,
@@ -258,7 +274,7 @@ impl LocalSlam {
             }
         };
         points.matched = matching_points.len();
-        let (local_pose, score) = match self.submaps.matching_submap() {
+        let (local_pose, score) = match submap {
             None => (prediction, 0.0),
             Some(submap) => {
                 let grid = &submap.grid;
@@ -300,6 +316,7 @@ impl LocalSlam {
             matched: Arc::new(matching_points),
             insertion: None,
         };
+        let last_inserted = self.motion_filter.last;
         if self.motion_filter.is_similar(time_ns, &local_pose) {
             return Ok(result);
         }
@@ -309,7 +326,15 @@ impl LocalSlam {
             misses,
         }
         .transformed(&local_pose);
-        let inserted = self.submaps.insert(&in_local);
+        let inserted = self.submaps.insert(&in_local).map_err(|e| {
+            // Not inserted, so the next scan is judged against the last
+            // scan that was.
+            self.motion_filter.last = last_inserted;
+            Skipped::BeyondSubmap {
+                submap: e.submap,
+                pose: local_pose,
+            }
+        })?;
         let inserted_into = inserted
             .inserted_into
             .iter()

@@ -55,7 +55,7 @@ pub struct RunResult {
     pub loop_closures: usize,
     /// Scans read.
     pub scans: u64,
-    /// Scans skipped (no usable beam).
+    /// Scans skipped (no usable beam, or beyond their submap).
     pub skipped_scans: u64,
     /// First to last message time, seconds.
     pub log_duration_s: f64,
@@ -126,6 +126,8 @@ pub struct Slam {
     last_time_ns: i64,
     scans: u64,
     skipped: u64,
+    /// Of those, the scans matched beyond their submap.
+    beyond_submaps: u64,
     nodes: usize,
     last_node_time_ns: Option<i64>,
     finished_submaps: BTreeMap<usize, Arc<Submap>>,
@@ -174,6 +176,7 @@ impl Slam {
             last_time_ns: 0,
             scans: 0,
             skipped: 0,
+            beyond_submaps: 0,
             nodes: 0,
             last_node_time_ns: None,
             finished_submaps: BTreeMap::new(),
@@ -227,6 +230,32 @@ impl Slam {
                                 message: format!(
                                     "{} scans had no usable range reading and were skipped",
                                     self.skipped
+                                ),
+                            });
+                        }
+                    }
+                    Err(Skipped::BeyondSubmap { submap, pose }) => {
+                        self.skipped += 1;
+                        self.beyond_submaps += 1;
+                        if self.beyond_submaps.is_power_of_two() {
+                            let p = pose.translation.vector;
+                            let m = |v: f64| {
+                                if v.abs() < 1e7 {
+                                    format!("{v:.0}")
+                                } else {
+                                    format!("{v:.2e}")
+                                }
+                            };
+                            sink.event(&Event::Warning {
+                                message: format!(
+                                    "{} scans were skipped, matched too far from submap \
+                                     {submap} to insert (the last at {:.1} s into the log, \
+                                     at ({}, {}) m): the pose jumped — an odometry reset or \
+                                     a damaged log?",
+                                    self.beyond_submaps,
+                                    self.log_time_s(),
+                                    m(p.x),
+                                    m(p.y),
                                 ),
                             });
                         }

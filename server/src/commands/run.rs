@@ -248,7 +248,8 @@ pub fn run_to_dir(
             bar.set_position(*bytes_read);
             bar.set_message(format!("{scans} scans, {log_time_s:.0} s of log"));
         }
-        Event::Warning { message } => bar.println(format!("warning: {message}")),
+        // (`println` prints nothing when the bar is hidden, off a terminal.)
+        Event::Warning { message } => bar.suspend(|| eprintln!("warning: {message}")),
         _ => {}
     };
     let reopen = || super::open_log(log);
