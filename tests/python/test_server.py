@@ -4,6 +4,7 @@ streaming upload, downloads, access control, bad input, restart.
 Plain `http.client` from the standard library, so these need nothing new.
 """
 
+import gzip
 import http.client
 import json
 import math
@@ -282,6 +283,49 @@ def test_an_uploaded_sqlite3_bag_maps_as_the_cli_maps_it(server, mapwright, data
     s = server.wait(cut)
     assert s["state"] == "failed" and "malformed" in s["error"], s
     assert server.request("GET", f"/api/sessions/{sid}/trajectory.tum")[1] == expected
+
+
+def jumped_sample(scans=600, after=300, jump_m=1000.0):
+    """The sample's first `scans` scans, every pose after the `after`th (the
+    robot's and the odometry's) moved `jump_m` along x: an odometry reset."""
+    out, n = [], 0
+    for line in gzip.decompress(SAMPLE.read_bytes()).decode().splitlines():
+        f = line.split()
+        if f and f[0] == "FLASER":
+            n += 1
+            if n > scans:
+                break
+            if n > after:
+                k = int(f[1])
+                for i in (2 + k, 2 + k + 3):
+                    f[i] = repr(float(f[i]) + jump_m)
+        elif f and f[0] == "ODOM" and n > after:
+            f[1] = repr(float(f[1]) + jump_m)
+        out.append(" ".join(f))
+    return ("\n".join(out) + "\n").encode()
+
+
+def test_a_runs_warnings_are_the_sessions_and_a_rerun_replaces_them(server):
+    """The engine's warnings reach the session (in the list the web app
+    polls, and one session's GET): here the scans it skipped after the pose
+    jumped 1 km, which had crashed the run. A rerun shows its own only."""
+    sid = server.create("jumped")
+    status, _ = server.request("PUT", f"/api/sessions/{sid}/log", jumped_sample(), AUTH)
+    assert status == 202
+    s = server.wait(sid)
+    assert s["state"] == "finished", s
+    assert s["warnings"] and all("the pose jumped" in w for w in s["warnings"]), s["warnings"]
+    assert s["warnings"][-1].startswith("256 scans were skipped"), s["warnings"]
+    _, listed = server.json("GET", "/api/sessions")
+    assert [r["warnings"] for r in listed["sessions"] if r["id"] == sid] == [s["warnings"]]
+    status, _ = server.json("POST", f"/api/sessions/{sid}/rerun", None, AUTH)
+    assert status == 202
+    again = server.wait(sid)
+    assert again["state"] == "finished" and again["warnings"] == s["warnings"], again
+    # A clean log has none.
+    clean = server.create("clean")
+    server.request("PUT", f"/api/sessions/{clean}/log", jumped_sample(jump_m=0.0), AUTH)
+    assert server.wait(clean)["warnings"] == []
 
 
 def test_upload_limit_answers_413(tmp_path):

@@ -513,6 +513,12 @@ impl App {
                     if let Some(e) = &s.error {
                         ui.colored_label(Color32::RED, e);
                     }
+                    if let Some(last) = s.warnings.last() {
+                        // The newest says most (the engine repeats a warning
+                        // with its count); the rest on hover.
+                        ui.colored_label(Color32::from_rgb(180, 110, 0), format!("⚠ {last}"))
+                            .on_hover_text(s.warnings.join("\n"));
+                    }
                     ui.horizontal(|ui| {
                         if ui.small_button("rerun").clicked() {
                             rerun = Some(s.id.clone());

@@ -38,6 +38,10 @@ pub struct SessionRow {
     /// is rerun.
     #[serde(default)]
     pub stale_snapshot: bool,
+    /// The latest run's warnings (scans skipped, messages dropped), oldest
+    /// first.
+    #[serde(default)]
+    pub warnings: Vec<String>,
 }
 
 /// The run to overlay on `selected`'s diagnostics: the same log in the
@@ -511,7 +515,8 @@ mod tests {
     }
 
     #[test]
-    fn a_row_carries_the_scan_latency_map_entropy_wall_heading_and_a_stale_snapshot_flag() {
+    fn a_row_carries_the_scan_latency_map_entropy_wall_heading_a_stale_snapshot_flag_and_warnings()
+    {
         // As the server shows sessions (with the windows, as one session's
         // GET does): fields the app does not show are ignored, a missing or
         // null estimate is none.
@@ -524,7 +529,8 @@ mod tests {
             {"id":"b","name":"bag","mode":"baseline","state":"finished",
             "summary":{"scans":9},"progress":{"scans":9,"scan_latency_s":null}},
             {"id":"c","name":"old","mode":"baseline","state":"finished",
-            "progress":{"scans":9},"stale_snapshot":true}]}"#;
+            "progress":{"scans":9},"stale_snapshot":true,
+            "warnings":["2 scans had no usable range reading and were skipped"]}]}"#;
         let list: SessionList = serde_json::from_str(json).unwrap();
         let lag = |i: usize| {
             let row: &SessionRow = &list.sessions[i];
@@ -565,6 +571,8 @@ mod tests {
         assert_eq!(windows, [first.to_vec(), vec![], vec![]]);
         let stale: Vec<bool> = list.sessions.iter().map(|s| s.stale_snapshot).collect();
         assert_eq!(stale, [false, false, true]);
+        let warned: Vec<usize> = list.sessions.iter().map(|s| s.warnings.len()).collect();
+        assert_eq!(warned, [0, 0, 1]);
     }
 
     #[test]

@@ -200,6 +200,8 @@ fn session_json(app: &App, row: super::store::SessionRow, listed: bool) -> serde
         let stale = super::frame_file::first_byte(&app.store.snapshot_path(&row.id))
             .is_some_and(|v| v != mapwright_protocol::VERSION);
         obj.insert("stale_snapshot".into(), stale.into());
+        let warnings = app.store.warnings(&row.id).unwrap_or_default();
+        obj.insert("warnings".into(), warnings.into());
     }
     v
 }

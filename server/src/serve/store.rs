@@ -74,6 +74,10 @@ pub struct SessionRow {
     pub summary: Option<serde_json::Value>,
 }
 
+/// The most warnings a session shows (the engine repeats one at each
+/// power of two of its count, so 20 cover a million scans of one kind).
+pub const MAX_WARNINGS: usize = 20;
+
 /// The database and the data directory.
 #[derive(Debug)]
 pub struct Store {
@@ -213,6 +217,23 @@ impl Store {
             params![id, now_s(), kind, message],
         )?;
         Ok(())
+    }
+
+    /// The warnings of a session's latest run (the engine's, e.g. scans it
+    /// skipped), oldest first, at most [`MAX_WARNINGS`] of the newest.
+    pub fn warnings(&self, id: &str) -> anyhow::Result<Vec<String>> {
+        let db = self.db();
+        let mut stmt = db.prepare_cached(
+            "SELECT message FROM (
+                 SELECT rowid, message FROM events
+                 WHERE session = ?1 AND kind = 'warning' AND rowid > COALESCE(
+                     (SELECT MAX(rowid) FROM events
+                      WHERE session = ?1 AND kind = 'state' AND message = 'running'), 0)
+                 ORDER BY rowid DESC LIMIT ?2)
+             ORDER BY rowid",
+        )?;
+        let rows = stmt.query_map(params![id, MAX_WARNINGS], |r| r.get(0))?;
+        Ok(rows.collect::<Result<Vec<String>, _>>()?)
     }
 
     /// One session.
