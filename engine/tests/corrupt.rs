@@ -192,3 +192,17 @@ fn fuzz_finding_huge_schema_name_is_rejected_without_allocating_it() {
         "{err}"
     );
 }
+
+#[test]
+fn fuzz_finding_mcap_chunk_underflow_is_an_error_not_a_panic() {
+    // demo.mcap's head as the fuzzer left it: an uncompressed chunk whose
+    // records run past its stated size, where the mcap crate's remaining
+    // count underflows (a panic in builds with overflow checks).
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/fuzz-mcap-panic-chunk-underflow.mcap"
+    );
+    let data = std::fs::read(path).unwrap();
+    let err = read(&data, "fuzz artifact").unwrap_err().to_string();
+    assert!(err.contains("could not read past"), "{err}");
+}

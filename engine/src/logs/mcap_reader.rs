@@ -263,7 +263,14 @@ impl<R: Read + Send> LogReader for McapReader<R> {
         if self.done {
             return Ok(None);
         }
-        let r = self.next_inner();
+        // The `mcap` crate (0.26) can panic on a damaged chunk: its
+        // uncompressed-chunk bookkeeping underflows when the records inside
+        // outrun the chunk's stated size (found by fuzz/run.sh). A damaged
+        // file is an error, whoever notices.
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.next_inner()))
+            .unwrap_or_else(|_| {
+                Err(self.malformed("a damaged record the mcap library could not read past".into()))
+            });
         if !matches!(r, Ok(Some(_))) {
             self.done = true;
         }

@@ -193,6 +193,22 @@ impl Source {
     }
 }
 
+/// Runs `f`, a panic inside it (an engine bug, or a library's on damaged
+/// input) an error: the session fails with it and leaves the running set,
+/// instead of staying `running` with a dead thread.
+fn run_caught<T>(f: impl FnOnce() -> anyhow::Result<T>) -> anyhow::Result<T> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_or_else(|payload| {
+        let message = payload
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| payload.downcast_ref::<String>().cloned())
+            .unwrap_or_default();
+        Err(anyhow::anyhow!(
+            "the engine failed (a bug; please report it): {message}"
+        ))
+    })
+}
+
 /// The log file a session stored in `dir` and its path; `partial` also
 /// takes an upload its handler has not yet renamed into place.
 fn stored_log(dir: &Path, partial: bool) -> Option<(std::fs::File, PathBuf)> {
@@ -400,7 +416,7 @@ impl Jobs {
                     Some(_) => jobs
                         .store
                         .set_state(&id, State::Running, None)
-                        .and_then(|()| jobs.run(&id, &config, source, &job)),
+                        .and_then(|()| run_caught(|| jobs.run(&id, &config, source, &job))),
                     None => Err(anyhow::anyhow!("cancelled while queued")),
                 };
                 drop(slot);
@@ -516,5 +532,18 @@ impl Jobs {
         };
         crate::commands::write_atomic(&store.snapshot_path(id), &snapshot)?;
         Ok(serde_json::to_value(summary)?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn a_panic_in_a_run_is_its_error() {
+        let e = run_caught(|| -> anyhow::Result<()> { panic!("index out of bounds") }).unwrap_err();
+        assert!(e.to_string().contains("index out of bounds"), "{e}");
+        assert_eq!(run_caught(|| Ok(3)).unwrap(), 3);
     }
 }
