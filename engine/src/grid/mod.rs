@@ -13,5 +13,6 @@ mod probability_grid;
 pub mod submaps;
 
 pub use probability_grid::{
-    CellIndex, MAX_PROBABILITY, MIN_PROBABILITY, MapLimits, ProbabilityGrid, floor_i32, raw_weight,
+    CellIndex, MAX_PROBABILITY, MAX_SIDE_CELLS, MIN_PROBABILITY, MapLimits, ProbabilityGrid,
+    floor_i32, raw_weight,
 };

@@ -113,7 +113,7 @@ impl ActiveSubmaps {
 
     /// Inserts range data given in the local frame; changes nothing and
     /// names the submap if one could not hold it within
-    /// [`MAX_SIDE_CELLS`](super::probability_grid::MAX_SIDE_CELLS).
+    /// [`MAX_SIDE_CELLS`](super::MAX_SIDE_CELLS).
     pub fn insert(&mut self, data: &RangeData) -> Result<InsertionResult, BeyondSubmap> {
         let mut result = InsertionResult::default();
         let new = self

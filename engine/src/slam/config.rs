@@ -295,6 +295,38 @@ impl SlamConfig {
                 return Err(format!("{name} must be a positive number, is {v}"));
             }
         }
+        // Search windows size the matchers' work and buffers: a window of a
+        // kilometre would ask for petabytes (the correlative search sums a
+        // (2w/r + 1)² table per angle).
+        let fast = &self.pose_graph.constraint_builder.fast_correlative;
+        let rt = &l.real_time_correlative;
+        let bounded = [
+            (
+                "local.real_time_correlative.linear_search_window",
+                rt.linear_search_window,
+                10.0,
+            ),
+            (
+                "local.real_time_correlative.angular_search_window_deg",
+                rt.angular_search_window_deg,
+                180.0,
+            ),
+            (
+                "pose_graph.constraint_builder.fast_correlative.linear_search_window",
+                fast.linear_search_window,
+                100.0,
+            ),
+            (
+                "pose_graph.constraint_builder.fast_correlative.angular_search_window_deg",
+                fast.angular_search_window_deg,
+                180.0,
+            ),
+        ];
+        for (name, v, max) in bounded {
+            if !(0.0..=max).contains(&v) {
+                return Err(format!("{name} must be in [0, {max}], is {v}"));
+            }
+        }
         if !(0.0..=1.0).contains(&l.scan_latency_s) {
             return Err(format!(
                 "local.scan_latency_s must be in [0, 1] s, is {}",
@@ -317,7 +349,6 @@ impl SlamConfig {
         }
         let g = &self.pose_graph;
         g.validate().map_err(|e| format!("pose_graph.{e}"))?;
-        let fast = &g.constraint_builder.fast_correlative;
         if !(1..=12).contains(&fast.branch_and_bound_depth) {
             return Err(format!(
                 "branch_and_bound_depth must be 1..=12, is {}",
@@ -369,6 +400,15 @@ mod tests {
             ("local.least_squares.translation_weight", "1 2"),
             ("local.least_squares.translation_weight.deeper", "1"),
             ("local.weighted_voxel_filter.min_points", "100000"),
+            ("local.real_time_correlative.linear_search_window", "1e6"),
+            (
+                "local.real_time_correlative.angular_search_window_deg",
+                "1e9",
+            ),
+            (
+                "pose_graph.constraint_builder.fast_correlative.linear_search_window",
+                "nan",
+            ),
         ] {
             let e = base.with_value(key, value).unwrap_err();
             assert!(
