@@ -252,6 +252,11 @@ fn a_pose_that_jumps_away_keeps_the_map_before_it() {
     // Before, a 1 km jump grew a submap's grid past i32 cells (a panic, or
     // an abort on the allocation); a farther one overflowed the matcher.
     let before = run(&sample_excerpt(40.0), &SlamConfig::default()).unwrap();
+    let improved = SlamConfig::for_mode(slam::Mode::Improved);
+    let before_improved = run(&sample_excerpt(40.0), &improved)
+        .unwrap()
+        .trajectory
+        .len();
     for jump in [1e3, 1e9, 1e300] {
         let mut warnings = Vec::new();
         let mut sink = |e: &slam::Event| {
@@ -279,6 +284,13 @@ fn a_pose_that_jumps_away_keeps_the_map_before_it() {
             let m = before.map();
             (m.width, m.height)
         });
+        // The AUKF may gate the jump away instead; either way the run ends,
+        // with every node from before the jump.
+        let nodes = run(&log, &improved).unwrap().trajectory.len();
+        assert!(
+            nodes >= before_improved,
+            "{jump}: {nodes} < {before_improved}"
+        );
     }
 }
 
