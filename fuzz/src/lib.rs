@@ -1,8 +1,29 @@
 //! Shared bodies of the fuzz targets: read a log to its end or first error.
 
+/// Lets the one known panic through: the `mcap` crate's (0.26) count of an
+/// uncompressed chunk's bytes underflows when its records run past it. The
+/// reader catches it as an error (engine/tests/corrupt.rs keeps an input),
+/// but libfuzzer-sys's panic hook aborts on every panic, which would end
+/// each run at the first such input; every other panic still aborts.
+fn tolerate_known_upstream_panic() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let abort = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            let known = info
+                .location()
+                .is_some_and(|l| l.file().contains("mcap-0.26.0/src/sans_io/linear_reader.rs"));
+            if !known {
+                abort(info);
+            }
+        }));
+    });
+}
+
 /// Prefixes `magic` (so the fuzzer spends its time inside one reader) and
 /// reads every message; any outcome but a panic is fine.
 pub fn read_with_magic(magic: &[u8], data: &[u8]) {
+    tolerate_known_upstream_panic();
     let input = if data.starts_with(magic) { data.to_vec() } else { [magic, data].concat() };
     if let Ok(mut reader) = mapwright_engine::logs::open(&input[..]) {
         for _ in 0..100_000 {
