@@ -164,16 +164,18 @@ fn not_a_log_is_named_as_such() {
     assert!(!err.to_string().is_empty());
 }
 
+/// Reads a fuzzer's finding kept in tests/fixtures; its error.
+fn read_fuzz_finding(name: &str) -> LogError {
+    let path = format!("{}/tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"));
+    let data = std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    read(&data, name).unwrap_err()
+}
+
 #[test]
 fn fuzz_finding_huge_mcap_chunk_is_rejected_without_allocating_it() {
     // A demo.mcap excerpt whose chunk header the fuzzer set to claim
     // 0x06ff_ffff_ffff_ffff bytes; it used to exhaust memory.
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/fixtures/fuzz-mcap-oom-huge-chunk.mcap"
-    );
-    let data = std::fs::read(path).unwrap();
-    let err = read(&data, "fuzz artifact").unwrap_err().to_string();
+    let err = read_fuzz_finding("fuzz-mcap-oom-huge-chunk.mcap").to_string();
     assert!(err.contains("MCAP"), "{err}");
 }
 
@@ -181,12 +183,7 @@ fn fuzz_finding_huge_mcap_chunk_is_rejected_without_allocating_it() {
 fn fuzz_finding_huge_schema_name_is_rejected_without_allocating_it() {
     // A Schema record whose name length the fuzzer set to ~4 GB; the mcap
     // crate's record parser allocated it up front and aborted the process.
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/fixtures/fuzz-mcap-oom-schema-name.mcap"
-    );
-    let data = std::fs::read(path).unwrap();
-    let err = read(&data, "fuzz artifact").unwrap_err().to_string();
+    let err = read_fuzz_finding("fuzz-mcap-oom-schema-name.mcap").to_string();
     assert!(
         err.contains("schema record") || err.contains("MCAP"),
         "{err}"
@@ -198,11 +195,6 @@ fn fuzz_finding_mcap_chunk_underflow_is_an_error_not_a_panic() {
     // demo.mcap's head as the fuzzer left it: an uncompressed chunk whose
     // records run past its stated size, where the mcap crate's remaining
     // count underflows (a panic in builds with overflow checks).
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/fixtures/fuzz-mcap-panic-chunk-underflow.mcap"
-    );
-    let data = std::fs::read(path).unwrap();
-    let err = read(&data, "fuzz artifact").unwrap_err().to_string();
+    let err = read_fuzz_finding("fuzz-mcap-panic-chunk-underflow.mcap").to_string();
     assert!(err.contains("could not read past"), "{err}");
 }
