@@ -169,6 +169,33 @@ try {
   console.log(`timeline: ${s.nodes_drawn} of ${total} nodes at t = ${s.timeline_cursor_s.toFixed(1)} s`);
   await page.screenshot({ path: join(artifacts, 'timeline.png') });
 
+  // Point at a node of the downloaded trajectory: the map reads the world
+  // point under the pointer and picks the node; a click scrubs to it.
+  const traj = (await (await fetch(`${server.url}/api/sessions/${id}/trajectory.tum`)).text())
+    .trim().split('\n').map((l) => l.split(' ').map(Number));
+  assert.equal(traj.length, total, 'trajectory.tum has a line per node');
+  const toScreen = (c, x, y) => {
+    const [dx, dy] = [x - c.center[0], y - c.center[1]];
+    const [sn, cs] = [Math.sin(c.rotation), Math.cos(c.rotation)];
+    return [c.origin[0] + (cs * dx - sn * dy) * c.scale, c.origin[1] - (sn * dx + cs * dy) * c.scale];
+  };
+  const k = Math.floor(s.nodes_drawn / 2);
+  const [px, py] = toScreen(s.camera, traj[k][1], traj[k][2]);
+  await page.mouse.move(px, py);
+  s = await waitForState(page, (s) => s.hover && s.hover.node !== null, 'the pointer over a node', 10000);
+  // The pointer lands on whole pixels: within a pixel of the node.
+  const pixel = 1 / s.camera.scale;
+  const off = Math.hypot(s.hover.world[0] - traj[k][1], s.hover.world[1] - traj[k][2]);
+  assert.ok(off <= 1.5 * pixel, `the readout is ${off} m from node ${k} (a pixel is ${pixel} m)`);
+  // Of nodes at one spot any may be picked, but it lies under the pointer.
+  const picked = s.hover.node;
+  const [qx, qy] = toScreen(s.camera, traj[picked][1], traj[picked][2]);
+  assert.ok(Math.hypot(qx - px, qy - py) <= 8, `node ${picked} is ${Math.hypot(qx - px, qy - py)} points from the pointer`);
+  await page.mouse.click(px, py);
+  s = await waitForState(page, (s) => s.nodes_drawn === picked + 1, `the click to scrub to node ${picked}`, 10000);
+  console.log(`pointer at node ${k}: picked node ${picked}, ${(off * 100).toFixed(1)} cm off; the click shows ${s.nodes_drawn} nodes`);
+  await page.screenshot({ path: join(artifacts, 'node-picked.png') });
+
   // The Download menu stays on screen (the bar wraps rather than cut it).
   const inView = (r, w, h) => r && r[0] >= 0 && r[1] >= 0 && r[0] + r[2] <= w && r[1] + r[3] <= h;
   assert.ok(inView(s.rects.download, 1280, 800), `Download menu at ${s.rects.download}`);

@@ -278,6 +278,14 @@ impl App {
             "upload": self.backend.upload(),
             "error": self.error,
             "timeline_cursor_s": self.timeline_cursor_s(),
+            // The map's world point and node under the pointer, and its
+            // world-to-screen transform (screen = origin + R(rotation) ·
+            // (world − center) · scale, screen y down).
+            "hover": self.view.hover,
+            "camera": self.view.last_camera.map(|c| serde_json::json!({
+                "center": c.center, "scale": c.scale, "rotation": c.rotation,
+                "origin": [c.origin.x, c.origin.y],
+            })),
             // Wall windows received, by session.
             "wall_windows": self.wall_windows.iter()
                 .filter_map(|(id, w)| Some((id.clone(), w.as_ref()?.len())))

@@ -1,5 +1,7 @@
 //! The map: submaps as textures placed at their optimised poses, the
-//! trajectory, loop closures and the robot; pan, zoom and rotate.
+//! trajectory, loop closures and the robot; pan, zoom and rotate; the
+//! world point and the node under the pointer, and a click on a node
+//! scrubs the timeline to it.
 
 use std::collections::HashMap;
 
@@ -46,6 +48,18 @@ pub struct Drawn {
     pub scan_points: usize,
 }
 
+/// How near the pointer must be to a node to pick it, screen points.
+const PICK_RADIUS: f32 = 8.0;
+
+/// What the pointer is over.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Hover {
+    /// The world point under the pointer, metres.
+    pub world: [f64; 2],
+    /// The shown node nearest the pointer, within [`PICK_RADIUS`].
+    pub node: Option<usize>,
+}
+
 /// Pan, zoom and rotation, and the submap textures.
 pub struct MapView {
     /// World point at the centre of the view, metres.
@@ -65,6 +79,10 @@ pub struct MapView {
     pub until_node: Option<usize>,
     /// What the layer painter was last given.
     painted: Option<PaintKey>,
+    /// What the pointer was over in the last frame.
+    pub hover: Option<Hover>,
+    /// World to screen in the last frame.
+    pub last_camera: Option<Camera>,
 }
 
 /// Everything the layer content depends on: equal keys, equal content.
@@ -91,6 +109,8 @@ impl Default for MapView {
             layer_painter: Box::new(MeshLayers::default()),
             until_node: None,
             painted: None,
+            hover: None,
+            last_camera: None,
         }
     }
 }
@@ -206,10 +226,20 @@ impl MapView {
         if self.auto_fit {
             self.fit(map, rect);
         }
-        let nodes = match self.until_node {
-            Some(n) => &map.nodes[..n.min(map.nodes.len())],
-            None => &map.nodes[..],
-        };
+        self.hover = response.hover_pos().map(|q| {
+            let camera = self.camera(rect);
+            Hover {
+                world: camera.to_world(q),
+                node: nearest_node(&camera, self.shown_nodes(map), q),
+            }
+        });
+        // A click on a node shows the map as it was when the robot was there.
+        if response.clicked()
+            && let Some(k) = self.hover.and_then(|h| h.node)
+        {
+            self.until_node = (k + 1 < map.nodes.len()).then_some(k + 1);
+        }
+        let nodes = self.shown_nodes(map);
         if self.follow
             && let Some((_, p)) = nodes.last()
         {
@@ -274,7 +304,47 @@ impl MapView {
             painter.line_segment([c, tip], Stroke::new(2.0, Color32::from_rgb(220, 40, 40)));
         }
         self.scale_bar(&painter, rect);
+        if let Some(hover) = self.hover {
+            self.readout(&painter, rect, map, hover);
+        }
+        self.last_camera = Some(self.camera(rect));
         (rect, drawn)
+    }
+
+    /// The nodes the timeline shows.
+    fn shown_nodes<'a>(&self, map: &'a LiveMap) -> &'a [(i64, mapwright_protocol::Pose)] {
+        match self.until_node {
+            Some(n) => &map.nodes[..n.min(map.nodes.len())],
+            None => &map.nodes[..],
+        }
+    }
+
+    /// The pointer's world point, and the node under it ringed, in the
+    /// view's top-right corner.
+    fn readout(&self, painter: &egui::Painter, rect: Rect, map: &LiveMap, hover: Hover) {
+        let [x, y] = hover.world;
+        let mut text = format!("x {x:.2} m, y {y:.2} m");
+        if let Some(k) = hover.node
+            && let Some((_, p)) = map.nodes.get(k)
+        {
+            let t = map.node_time_s(k).unwrap_or(0.0);
+            // Counted from 1, as the timeline counts the nodes it shows.
+            text.push_str(&format!(
+                "\nnode {} of {} at t = {t:.1} s: ({:.2}, {:.2}) m, {:.1}°",
+                k + 1,
+                map.nodes.len(),
+                p.x,
+                p.y,
+                p.theta.to_degrees()
+            ));
+            let c = self.to_screen(rect, [p.x, p.y]);
+            painter.circle_stroke(c, 5.0, Stroke::new(2.0, Color32::from_rgb(230, 120, 0)));
+        }
+        let galley = painter.layout_no_wrap(text, egui::FontId::monospace(12.0), Color32::BLACK);
+        let pos = rect.right_top() + Vec2::new(-8.0 - galley.size().x, 8.0);
+        let back = Rect::from_min_size(pos, galley.size()).expand(4.0);
+        painter.rect_filled(back, 3.0, Color32::from_white_alpha(210));
+        painter.galley(pos, galley, Color32::BLACK);
     }
 
     /// The submaps' screen quads and the lines, for `nodes` of `map`.
@@ -354,6 +424,23 @@ impl MapView {
             Color32::BLACK,
         );
     }
+}
+
+/// The node of `nodes` nearest the screen point `q`, if within
+/// [`PICK_RADIUS`]; of nodes at one spot, the latest.
+fn nearest_node(
+    camera: &Camera,
+    nodes: &[(i64, mapwright_protocol::Pose)],
+    q: Pos2,
+) -> Option<usize> {
+    let mut best: Option<(usize, f32)> = None;
+    for (k, (_, p)) in nodes.iter().enumerate() {
+        let d = camera.to_screen([p.x, p.y]).distance(q);
+        if d <= PICK_RADIUS && best.is_none_or(|(_, b)| d <= b) {
+            best = Some((k, d));
+        }
+    }
+    best.map(|(k, _)| k)
 }
 
 /// Lines in screen points: a polyline (`strip`) or pairs of end points.
@@ -540,7 +627,21 @@ mod tests {
 
     /// One frame of the view, headless.
     fn run_frame(ctx: &egui::Context, view: &mut MapView, map: &LiveMap) -> egui::FullOutput {
-        let mut out = ctx.run_ui(egui::RawInput::default(), |ui| {
+        run_events(ctx, view, map, Vec::new())
+    }
+
+    /// One frame of the view given these input events.
+    fn run_events(
+        ctx: &egui::Context,
+        view: &mut MapView,
+        map: &LiveMap,
+        events: Vec<egui::Event>,
+    ) -> egui::FullOutput {
+        let input = egui::RawInput {
+            events,
+            ..Default::default()
+        };
+        let mut out = ctx.run_ui(input, |ui| {
             view.show(ui, map);
         });
         // The font atlas, which no renderer takes here.
@@ -596,5 +697,104 @@ mod tests {
         assert_eq!(given, [true, true, true, false]);
         // egui answers a request with two passes; then it stops.
         assert_eq!(repaints[1..], [true, true, false]);
+    }
+
+    fn button(pos: Pos2, pressed: bool) -> egui::Event {
+        egui::Event::PointerButton {
+            pos,
+            button: egui::PointerButton::Primary,
+            pressed,
+            modifiers: egui::Modifiers::NONE,
+        }
+    }
+
+    #[test]
+    fn the_pointer_reads_the_world_point_and_a_click_on_a_node_scrubs_to_it() {
+        let mut view = MapView::default();
+        let mut map = LiveMap::default();
+        for k in 0..10 {
+            map.apply(node(k, f64::from(k)));
+        }
+        let ctx = egui::Context::default();
+        run_frame(&ctx, &mut view, &map);
+        // A turned view, so screen and world axes differ.
+        view.rotation = 0.7;
+        view.auto_fit = false;
+        run_frame(&ctx, &mut view, &map);
+        let camera = view.last_camera.expect("a frame was drawn");
+        let on_4 = camera.to_screen([4.0, 0.0]);
+        // Half the pick radius off node 4, away from its neighbours.
+        let near_4 = on_4 + Vec2::new(0.0, PICK_RADIUS / 2.0);
+        run_events(
+            &ctx,
+            &mut view,
+            &map,
+            vec![egui::Event::PointerMoved(near_4)],
+        );
+        let hover = view.hover.expect("the pointer is over the map");
+        assert_eq!(hover.node, Some(4));
+        let expected = camera.to_world(near_4);
+        assert!((hover.world[0] - expected[0]).abs() < 1e-9);
+        assert!((hover.world[1] - expected[1]).abs() < 1e-9);
+        // The readout's world point is the node's, off by the pointer's
+        // offset in metres.
+        let off_m = f64::from(PICK_RADIUS / 2.0) / view.scale;
+        let d = (hover.world[0] - 4.0).hypot(hover.world[1]);
+        assert!((d - off_m).abs() < 1e-3, "{d} m off, expected {off_m}");
+        assert_eq!(view.until_node, None);
+        run_events(&ctx, &mut view, &map, vec![button(near_4, true)]);
+        run_events(&ctx, &mut view, &map, vec![button(near_4, false)]);
+        assert_eq!(view.until_node, Some(5));
+        // Scrubbed back, the later nodes are not shown, so not picked.
+        let on_7 = camera.to_screen([7.0, 0.0]);
+        run_events(&ctx, &mut view, &map, vec![egui::Event::PointerMoved(on_7)]);
+        assert_eq!(view.hover.and_then(|h| h.node), None);
+        // The last node is the live end: clicking it shows every node.
+        view.until_node = None;
+        let on_9 = camera.to_screen([9.0, 0.0]);
+        run_events(&ctx, &mut view, &map, vec![egui::Event::PointerMoved(on_9)]);
+        run_events(&ctx, &mut view, &map, vec![button(on_9, true)]);
+        run_events(&ctx, &mut view, &map, vec![button(on_9, false)]);
+        assert_eq!(view.hover.and_then(|h| h.node), Some(9));
+        assert_eq!(view.until_node, None);
+        // Away from the trajectory there is no node, only the point.
+        let away = camera.to_screen([4.5, 3.0]);
+        run_events(&ctx, &mut view, &map, vec![egui::Event::PointerMoved(away)]);
+        let hover = view.hover.expect("the pointer is over the map");
+        assert_eq!(hover.node, None);
+        assert!((hover.world[0] - 4.5).abs() < 0.05 && (hover.world[1] - 3.0).abs() < 0.05);
+    }
+
+    #[test]
+    fn of_nodes_at_one_spot_the_latest_is_picked() {
+        let camera = Camera {
+            center: [0.0, 0.0],
+            scale: 10.0,
+            rotation: 0.0,
+            origin: Pos2::new(100.0, 100.0),
+        };
+        let pose = |x: f64| mapwright_protocol::Pose {
+            x,
+            y: 0.0,
+            theta: 0.0,
+        };
+        let nodes = [
+            (0, pose(0.0)),
+            (1, pose(2.0)),
+            (2, pose(0.0)),
+            (3, pose(5.0)),
+        ];
+        assert_eq!(
+            nearest_node(&camera, &nodes, Pos2::new(101.0, 100.0)),
+            Some(2)
+        );
+        // 2 m is 20 points at this scale: node 1 is nearest.
+        assert_eq!(
+            nearest_node(&camera, &nodes, Pos2::new(112.0, 100.0)),
+            Some(1)
+        );
+        // Between nodes 1 and 3, over the pick radius from both.
+        assert_eq!(nearest_node(&camera, &nodes, Pos2::new(135.0, 100.0)), None);
+        assert_eq!(nearest_node(&camera, &[], Pos2::new(100.0, 100.0)), None);
     }
 }
