@@ -220,6 +220,47 @@ fn time_going_backwards_and_huge_scans_do_not_break_the_run() {
     );
 }
 
+#[test]
+fn a_second_laser_is_left_out_with_a_warning_unless_chosen() {
+    let one = String::from_utf8(sample_excerpt(20.0)).unwrap();
+    // Each scan again as a rear laser's, after the front one.
+    let two: String = one
+        .lines()
+        .flat_map(|l| match l.strip_prefix("FLASER") {
+            Some(rest) => vec![l.to_string(), format!("RLASER{rest}")],
+            None => vec![l.to_string()],
+        })
+        .map(|l| l + "\n")
+        .collect();
+    let run_warned = |bytes: &[u8], config: &SlamConfig| {
+        let mut warnings = Vec::new();
+        let mut sink = |e: &slam::Event| {
+            if let slam::Event::Warning { message } = e {
+                warnings.push(message.clone());
+            }
+        };
+        let r = slam::run_log(logs::open(bytes).unwrap(), config, &mut sink).unwrap();
+        (r, warnings)
+    };
+    let (alone, none) = run_warned(one.as_bytes(), &SlamConfig::default());
+    assert_eq!(none, Vec::<String>::new());
+    let (first, warnings) = run_warned(two.as_bytes(), &SlamConfig::default());
+    assert_eq!(
+        warnings,
+        [
+            "the log has more than one scan stream: 'FLASER' is used, 'RLASER' is not \
+          (set `scan_topic` under [input] in the config to choose)"
+        ]
+    );
+    // The rear laser is not mapped at all: the run is the front one's alone.
+    assert_eq!(first.trajectory, alone.trajectory);
+    let mut rear = SlamConfig::default();
+    rear.input.scan_topic = Some("RLASER".into());
+    let (chosen, warnings) = run_warned(two.as_bytes(), &rear);
+    assert_eq!(warnings, Vec::<String>::new());
+    assert_eq!(chosen.trajectory.len(), alone.trajectory.len());
+}
+
 /// The sample's first `seconds`, every pose after `from` s (the robot's,
 /// the odometry's) moved `jump` metres along x.
 fn jumped_excerpt(seconds: f64, from: f64, jump: f64) -> Vec<u8> {

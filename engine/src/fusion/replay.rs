@@ -6,7 +6,7 @@ use super::fuser::{FilterKind, Fuser};
 use super::ukf::{UkfConfig, UpdateDiagnostics};
 use crate::eval::Trajectory;
 use crate::geometry::Rigid2;
-use crate::logs::select::{SelectOptions, Selection};
+use crate::logs::select::{PassedOver, SelectOptions, Selection};
 use crate::logs::{LogError, LogReader, MessageData};
 use crate::sensor::NavSatFix;
 
@@ -25,6 +25,8 @@ pub struct Replay {
     pub odometry_lag_s: Option<f64>,
     /// Gyro readings the AUKF's spike screen replaced.
     pub gyro_spikes: u64,
+    /// Streams left out for another of their kind (warnings to give).
+    pub passed_over: Vec<PassedOver>,
 }
 
 /// Fuses the IMU and odometry of `reader` with one estimator; `on_update`
@@ -40,6 +42,7 @@ pub fn replay(
     let mut fuser = Fuser::new(kind, config);
     let mut out = Replay::default();
     while let Some(msg) = selection.next_message()? {
+        out.passed_over.extend(selection.take_passed_over());
         let t = msg.time_ns;
         match &msg.data {
             MessageData::Imu(imu) => {
@@ -67,6 +70,7 @@ pub fn replay(
             MessageData::Transforms { .. } | MessageData::Other(_) => {}
         }
     }
+    out.passed_over.extend(selection.take_passed_over());
     out.odometry_lag_s = fuser.filter().and_then(|f| f.odometry_lag_s());
     out.gyro_spikes = fuser.gyro_spikes();
     Ok(out)

@@ -2,12 +2,15 @@
 //!
 //! A log may hold several scan, IMU or odometry streams; by default the first
 //! stream of each kind is used (or the one named by `--scan-topic`,
-//! `--imu-topic`, `--odom-topic`). Transforms always pass. Messages are put in
+//! `--imu-topic`, `--odom-topic`), and each one left out that way is
+//! reported once ([`PassedOver`]), so a second laser is never dropped
+//! unsaid. Transforms always pass. Messages are put in
 //! time order within a window; anything older than what was already emitted
 //! is dropped and counted, never a panic.
 
 use std::cmp::Reverse;
-use std::collections::{BinaryHeap, HashMap};
+use std::collections::{BinaryHeap, HashMap, HashSet};
+use std::fmt;
 
 use super::{LogError, LogReader, Message, Result, StreamInfo, StreamKind};
 
@@ -52,6 +55,36 @@ pub struct SelectStats {
     pub dropped_late: u64,
 }
 
+/// A stream left out because another of its kind came first and none
+/// was named; its `Display` is the warning to give.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct PassedOver {
+    /// The kind both streams are.
+    pub kind: StreamKind,
+    /// The stream left out.
+    pub topic: String,
+    /// The stream used.
+    pub chosen: String,
+}
+
+impl fmt::Display for PassedOver {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let (what, key) = match self.kind {
+            StreamKind::Scan => ("scan", "scan_topic"),
+            StreamKind::Imu => ("IMU", "imu_topic"),
+            StreamKind::Odometry => ("odometry", "odom_topic"),
+            StreamKind::NavSatFix => ("GNSS", "gps_topic"),
+            StreamKind::Transforms | StreamKind::Other => ("other", "?"),
+        };
+        write!(
+            f,
+            "the log has more than one {what} stream: '{}' is used, '{}' is not \
+             (set `{key}` under [input] in the config to choose)",
+            self.chosen, self.topic,
+        )
+    }
+}
+
 #[derive(Debug)]
 struct Pending {
     time_ns: i64,
@@ -87,6 +120,12 @@ pub struct Selection<'a> {
     seq: u64,
     at_end: bool,
     stats: SelectStats,
+    /// Streams left out for another of their kind, not yet taken.
+    passed_over: Vec<PassedOver>,
+    /// Streams reported in `passed_over` so far.
+    reported: HashSet<usize>,
+    /// Pass every stream of a known kind ([`Selection::every_stream`]).
+    every_stream: bool,
 }
 
 impl<'a> Selection<'a> {
@@ -102,7 +141,26 @@ impl<'a> Selection<'a> {
             seq: 0,
             at_end: false,
             stats: SelectStats::default(),
+            passed_over: Vec::new(),
+            reported: HashSet::new(),
+            every_stream: false,
         }
+    }
+
+    /// Every stream of a known kind, in time order, none left out: for
+    /// forwarding a log (`mapwright stream`), where the receiving run
+    /// chooses.
+    pub fn every_stream(reader: Box<dyn LogReader + 'a>) -> Self {
+        Self {
+            every_stream: true,
+            ..Self::new(reader, SelectOptions::default())
+        }
+    }
+
+    /// The streams left out for another of their kind since the last call,
+    /// each reported once per run.
+    pub fn take_passed_over(&mut self) -> Vec<PassedOver> {
+        std::mem::take(&mut self.passed_over)
     }
 
     /// The underlying reader (format, streams, bytes read).
@@ -122,6 +180,9 @@ impl<'a> Selection<'a> {
 
     fn wanted(&mut self, stream: usize) -> bool {
         let info = &self.reader.streams()[stream];
+        if self.every_stream {
+            return info.kind != StreamKind::Other;
+        }
         let requested = match info.kind {
             StreamKind::Transforms => return true,
             StreamKind::Other => return false,
@@ -138,7 +199,17 @@ impl<'a> Selection<'a> {
                 }
                 hit
             }
-            None => *self.chosen.entry(info.kind).or_insert(stream) == stream,
+            None => {
+                let chosen = *self.chosen.entry(info.kind).or_insert(stream);
+                if chosen != stream && self.reported.insert(stream) {
+                    self.passed_over.push(PassedOver {
+                        kind: info.kind,
+                        topic: info.topic.clone(),
+                        chosen: self.reader.streams()[chosen].topic.clone(),
+                    });
+                }
+                chosen == stream
+            }
         }
     }
 
@@ -267,6 +338,22 @@ mod tests {
         }
         assert_eq!((scans, sel.stats().skipped), (1, 1));
         assert_eq!(sel.chosen(StreamKind::Scan).unwrap().topic, "FLASER");
+        let passed = sel.take_passed_over();
+        assert_eq!(
+            passed,
+            [PassedOver {
+                kind: StreamKind::Scan,
+                topic: "RLASER".into(),
+                chosen: "FLASER".into(),
+            }]
+        );
+        let warning = passed[0].to_string();
+        assert!(
+            warning.contains("'FLASER' is used, 'RLASER' is not")
+                && warning.contains("`scan_topic` under [input]"),
+            "{warning}"
+        );
+        assert!(sel.take_passed_over().is_empty(), "taken once");
 
         let opts = SelectOptions {
             scan_topic: Some("RLASER".into()),
@@ -275,6 +362,8 @@ mod tests {
         let mut sel = Selection::new(logs::open(log.as_bytes()).unwrap(), opts);
         while sel.next_message().unwrap().is_some() {}
         assert_eq!(sel.chosen(StreamKind::Scan).unwrap().topic, "RLASER");
+        // A named stream leaves the others out as asked: nothing to report.
+        assert!(sel.take_passed_over().is_empty());
 
         let opts = SelectOptions {
             scan_topic: Some("/nope".into()),
@@ -289,5 +378,36 @@ mod tests {
             }
         };
         assert!(err.contains("/nope") && err.contains("FLASER"), "{err}");
+    }
+
+    #[test]
+    fn a_stream_left_out_is_reported_once_however_many_messages_it_has() {
+        let line = |kind: &str, t: f64| format!("{kind} 1 1 0 0 0 0 0 0 {t} h 0\n");
+        let log: String = (0..20)
+            .flat_map(|i| {
+                let t = f64::from(i) * 0.1;
+                [line("FLASER", t), line("RLASER", t + 0.05)]
+            })
+            .collect();
+        let mut sel = Selection::new(
+            logs::open(log.as_bytes()).unwrap(),
+            SelectOptions::default(),
+        );
+        let mut passed = Vec::new();
+        while sel.next_message().unwrap().is_some() {
+            passed.extend(sel.take_passed_over());
+        }
+        passed.extend(sel.take_passed_over());
+        assert_eq!(sel.stats().skipped, 20);
+        assert_eq!(passed.len(), 1, "{passed:?}");
+        assert_eq!(passed[0].topic, "RLASER");
+        // Forwarded, both lasers go, and nothing is reported.
+        let mut sel = Selection::every_stream(logs::open(log.as_bytes()).unwrap());
+        let mut scans = 0;
+        while let Some(m) = sel.next_message().unwrap() {
+            scans += matches!(m.data, MessageData::Scan(_)) as u32;
+        }
+        assert_eq!((scans, sel.stats().skipped), (40, 0));
+        assert!(sel.take_passed_over().is_empty());
     }
 }

@@ -452,14 +452,23 @@ pub fn run_log_with_snapshots(
         scans: slam.scans,
         scan_latency_s: slam.local.scan_latency().map(|l| l.lag_s),
     };
+    let warn_passed_over = |selection: &mut Selection<'_>, sink: &mut dyn EventSink| {
+        for passed in selection.take_passed_over() {
+            sink.event(&Event::Warning {
+                message: passed.to_string(),
+            });
+        }
+    };
     let mut count = 0u64;
     while let Some(msg) = selection.next_message()? {
+        warn_passed_over(&mut selection, sink);
         slam.handle(&msg, sink);
         count += 1;
         if count % 256 == 0 {
             sink.event(&progress(&slam, &selection));
         }
     }
+    warn_passed_over(&mut selection, sink);
     // Where the log ended, whatever the count: a viewer watching live
     // would otherwise keep a figure from up to 255 messages before.
     sink.event(&progress(&slam, &selection));

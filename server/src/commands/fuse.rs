@@ -62,6 +62,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &config,
         args.diagnostics.as_ref().map(|_| &mut csv),
     )?;
+    warn_passed_over(&result);
     anyhow::ensure!(
         !result.trajectory.is_empty(),
         "{}: no wheel odometry in the log, nothing to fuse",
@@ -117,6 +118,13 @@ fn run_one(
     .with_context(|| format!("cannot read {}", log.display()))
 }
 
+/// The streams a replay left out for another of their kind, on stderr.
+fn warn_passed_over(replay: &Replay) {
+    for passed in &replay.passed_over {
+        eprintln!("warning: {passed}");
+    }
+}
+
 fn csv_header() -> String {
     let mut h = String::from("time_s,sensor,nu0,nu1,nu2,nis,nis_bound,gated,rewound");
     for p in ["q", "r", "p"] {
@@ -162,6 +170,7 @@ fn gps_table(args: &Args, config: &SlamConfig) -> anyhow::Result<()> {
     for kind in FilterKind::ALL {
         let r = run_one(&args.log, kind, config, None)?;
         if rows.is_empty() {
+            warn_passed_over(&r);
             reference = gps::local_track(&r.fixes);
             rows.push(("wheel odometry", r.raw_odometry));
         }

@@ -89,7 +89,8 @@ async fn replay(args: &Args, ws_url: &str) -> anyhow::Result<u64> {
         .await
         .with_context(|| format!("cannot connect to {ws_url}"))?;
     let reader = super::open_log(&args.log)?;
-    let mut selection = Selection::new(reader, Default::default());
+    // Every stream: the session's run chooses (and says what it left out).
+    let mut selection = Selection::every_stream(reader);
     let mut channels: HashMap<String, u16> = HashMap::new();
     let started = Instant::now();
     let mut first_ns = None;
