@@ -49,7 +49,7 @@ pub struct Drawn {
 }
 
 /// How near the pointer must be to a node to pick it, screen points.
-const PICK_RADIUS: f32 = 8.0;
+pub const PICK_RADIUS: f32 = 8.0;
 
 /// What the pointer is over.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
