@@ -2,9 +2,10 @@
 // through the app's upload button (the page's file input), wait for the run
 // to finish, check the map shows occupied cells and the test hook's state,
 // open the diagnostics, run the same log in the other mode and see its
-// diagnostics overlaid, download the PGM and parse it, and open the session
-// again by its shared URL. Screenshots go to $MAPWRIGHT_ARTIFACTS
-// (default out/browser).
+// diagnostics overlaid, scrub the timeline and pick a node on the map,
+// download the PGM and parse it, open the session again by its shared URL,
+// and drop a log on the page with a config typed into the app.
+// Screenshots go to $MAPWRIGHT_ARTIFACTS (default out/browser).
 import assert from 'node:assert/strict';
 import { mkdirSync, readFileSync } from 'node:fs';
 import { join } from 'node:path';
@@ -226,6 +227,59 @@ try {
   console.log(`with and without the WebGL2 rewrites: ${differ} of ${1024 * 700} pixels differ`);
   assert.ok(differ <= 1024 * 700 / 1000, `the WebGL2 rewrites change the picture: ${differ} pixels`);
   await plain.close();
+
+  // The session config: typed into the app's Config window, it reaches the
+  // page, and a file dropped on the page (not picked) goes into a session
+  // with it; a config the engine cannot use is refused with the server's
+  // reason.
+  s = await state(page);
+  const configButton = center(s.rects.config_button);
+  await page.mouse.click(configButton.x, configButton.y);
+  s = await waitForState(page, (s) => s.rects.config_text, 'the config window', 10000);
+  const configText = center(s.rects.config_text);
+  await page.mouse.click(configText.x, configText.y);
+  await page.waitForTimeout(200);
+  const typed = '[input]\nscan_topic = "FLASER"';
+  for (const [i, line] of typed.split('\n').entries()) {
+    if (i > 0) await page.keyboard.press('Enter');
+    await page.keyboard.type(line);
+  }
+  s = await waitForState(page, (s) => s.upload_options.config.trim() === typed, 'the typed config', 10000);
+  // The app hands its options to the page as they change.
+  assert.deepEqual(await page.evaluate(() => window.mapwright_upload_options), s.upload_options);
+  const drop = async (name, config) => {
+    await page.evaluate(async ({ bytes, name, config }) => {
+      if (config !== null) window.mapwright_set_upload('baseline', config);
+      const dt = new DataTransfer();
+      dt.items.add(new File([new Uint8Array(bytes)], name));
+      document.dispatchEvent(new DragEvent('drop', { dataTransfer: dt, cancelable: true }));
+    }, { bytes: [...readFileSync(sample)], name, config });
+    return waitForState(page, (s) => s.upload && s.upload.name === name && (s.upload.id || s.upload.error), `the dropped ${name}`, 60000);
+  };
+  s = await drop('dropped.clf.gz', null);
+  assert.equal(s.upload.error, null, `dropped upload failed: ${s.upload.error}`);
+  const dropped = s.upload.id;
+  const wait = async (sid) => {
+    for (let i = 0; i < 600; i++) {
+      const r = await (await fetch(`${server.url}/api/sessions/${sid}`)).json();
+      if (!['created', 'queued', 'running'].includes(r.state)) return r;
+      await new Promise((done) => setTimeout(done, 200));
+    }
+    throw new Error(`session ${sid} never finished`);
+  };
+  const droppedRow = await wait(dropped);
+  assert.equal(droppedRow.state, 'finished', JSON.stringify(droppedRow));
+  assert.equal(droppedRow.mode, 'baseline');
+  const stored = await (await fetch(`${server.url}/api/sessions/${dropped}/config.toml`)).text();
+  assert.match(stored, /scan_topic = "FLASER"/, 'the typed config is the session\'s');
+  s = await drop('refused.clf.gz', '[input]\nscan_topik = "FLASER"');
+  assert.match(s.upload.error || '', /scan_topik/, `the refused config's error: ${s.upload.error}`);
+  // The browser logs the refusal's 422 as a console error: that one is expected.
+  const refusal = errors.findIndex((e) => /status of 422/.test(e));
+  assert.ok(refusal >= 0, 'the 422 was logged');
+  errors.splice(refusal, 1);
+  console.log(`config: a dropped upload ran ${droppedRow.mode} with scan_topic = "FLASER"; a misspelt key was refused: ${s.upload.error}`);
+  await page.screenshot({ path: join(artifacts, 'config.png') });
 
   // Delete through the API: the page drops the selection.
   await fetch(`${server.url}/api/sessions/${id}`, { method: 'DELETE' });

@@ -10,6 +10,7 @@ use crate::map_view::{Drawn, MapView};
 use crate::model::{LiveMap, SessionRow, WallWindow, sibling};
 
 mod diagnostics;
+mod upload;
 
 /// A panel's frame without its fill: the canvas's clear colour is the
 /// panels' background. On a software rasteriser (WebGL2 on SwiftShader)
@@ -60,8 +61,11 @@ pub trait Backend {
     /// Opens the diagnostics feed of the session overlaid on the plots
     /// (closing any other; no map is sent); `None` closes it.
     fn open_overlay(&mut self, id: Option<&str>);
+    /// The mode and config (TOML, empty for the defaults) of the sessions
+    /// uploads create from now on, picked or dropped on the page.
+    fn set_upload_options(&mut self, mode: &str, config: &str);
     /// Opens the file picker; the chosen log is uploaded into a new session.
-    fn pick_and_upload(&mut self, mode: &str);
+    fn pick_and_upload(&mut self);
     /// Deletes a session.
     fn delete(&mut self, id: &str);
     /// Reruns a session from its stored log.
@@ -86,6 +90,9 @@ struct Rects {
     sessions: [f32; 4],
     map: [f32; 4],
     upload: [f32; 4],
+    /// The Config button, and its window's text box while it is open.
+    config_button: [f32; 4],
+    config_text: Option<[f32; 4]>,
     diagnostics_button: [f32; 4],
     diagnostics: Option<[f32; 4]>,
     timeline_slider: [f32; 4],
@@ -110,7 +117,7 @@ pub struct App {
     selected: Option<String>,
     live: LiveMap,
     view: MapView,
-    mode: String,
+    upload: upload::UploadOptions,
     show_diagnostics: bool,
     last_poll_s: f64,
     last_frame_s: f64,
@@ -143,7 +150,7 @@ impl App {
             selected: None,
             live: LiveMap::default(),
             view: MapView::default(),
-            mode: "baseline".into(),
+            upload: upload::UploadOptions::default(),
             show_diagnostics: false,
             last_poll_s: f64::NEG_INFINITY,
             last_frame_s: 0.0,
@@ -276,6 +283,7 @@ impl App {
             "ui_ms": self.ui_ms,
             "diagnostics_open": self.show_diagnostics,
             "upload": self.backend.upload(),
+            "upload_options": self.upload.json(),
             "error": self.error,
             "timeline_cursor_s": self.timeline_cursor_s(),
             // The map's world point and node under the pointer, and its
@@ -386,6 +394,7 @@ impl App {
             self.rects.diagnostics = r.map(|r| rect4(r.response.rect));
             self.show_diagnostics = open;
         }
+        self.config_window(ui.ctx());
         self.ui_ms = 0.9 * self.ui_ms + 0.1 * (self.backend.now_s() - now) * 1e3;
         let json = self.state_json();
         self.backend.publish_state(json);
@@ -417,39 +426,7 @@ impl App {
                 ui.horizontal(|ui| {
                     ui.heading("Mapwright");
                     ui.separator();
-                    egui::ComboBox::from_id_salt("mode")
-                        .selected_text(self.mode.clone())
-                        .show_ui(ui, |ui| {
-                            for m in ["baseline", "improved"] {
-                                ui.selectable_value(&mut self.mode, m.to_string(), m);
-                            }
-                        });
-                    let upload = ui.button("Upload log…");
-                    self.rects.upload = rect4(upload.rect);
-                    if upload.clicked() {
-                        self.backend.pick_and_upload(&self.mode);
-                    }
-                    if let Some(u) = self.backend.upload() {
-                        match &u.error {
-                            Some(e) => {
-                                ui.colored_label(Color32::RED, format!("{}: {e}", u.name));
-                            }
-                            None => {
-                                let f = if u.total > 0.0 {
-                                    (u.sent / u.total) as f32
-                                } else {
-                                    0.0
-                                };
-                                ui.add(
-                                    egui::ProgressBar::new(f).desired_width(160.0).text(format!(
-                                        "{} {:.0}%",
-                                        u.name,
-                                        100.0 * f
-                                    )),
-                                );
-                            }
-                        }
-                    }
+                    self.upload_controls(ui);
                     ui.separator();
                     let d = ui.toggle_value(&mut self.show_diagnostics, "Diagnostics");
                     self.rects.diagnostics_button = rect4(d.rect);
@@ -627,6 +604,7 @@ impl App {
                         ("trajectory TUM (nodes)", "trajectory.tum"),
                         ("trajectory TUM (every scan)", "scans.tum"),
                         ("pose graph g2o", "graph.g2o"),
+                        ("config TOML", "config.toml"),
                     ] {
                         ui.hyperlink_to(label, format!("/api/sessions/{id}/{file}"));
                     }
@@ -658,6 +636,8 @@ mod tests {
     struct Fake {
         asked: Rc<RefCell<Vec<String>>>,
         inbox: Rc<RefCell<Vec<Incoming>>>,
+        /// Upload options handed to the page, in turn.
+        upload_options: Rc<RefCell<Vec<(String, String)>>>,
     }
 
     impl Backend for Fake {
@@ -667,7 +647,12 @@ mod tests {
         }
         fn open_live(&mut self, _: &str) {}
         fn open_overlay(&mut self, _: Option<&str>) {}
-        fn pick_and_upload(&mut self, _: &str) {}
+        fn set_upload_options(&mut self, mode: &str, config: &str) {
+            self.upload_options
+                .borrow_mut()
+                .push((mode.into(), config.into()));
+        }
+        fn pick_and_upload(&mut self) {}
         fn delete(&mut self, _: &str) {}
         fn rerun(&mut self, _: &str) {}
         fn poll(&mut self) -> Vec<Incoming> {
@@ -732,5 +717,34 @@ mod tests {
         assert!(app.wall_windows.is_empty());
         step(&mut app, Incoming::Sessions(vec![row("finished")]));
         assert_eq!(*asked.borrow(), ["a", "a", "a"]);
+    }
+
+    #[test]
+    fn upload_options_reach_the_page_when_they_change_not_only_on_a_pick() {
+        let fake = Fake::default();
+        let handed = fake.upload_options.clone();
+        let mut app = App::new(Box::new(fake), None);
+        let ctx = egui::Context::default();
+        let frame = |app: &mut App| {
+            let mut out = ctx.run_ui(egui::RawInput::default(), |ui| app.ui(ui));
+            // The font atlas, which no renderer takes here.
+            out.textures_delta.clear();
+        };
+        frame(&mut app);
+        frame(&mut app);
+        // A file dropped before any pick gets these.
+        assert_eq!(*handed.borrow(), [("baseline".into(), String::new())]);
+        app.upload.mode = "improved".into();
+        app.upload.config = "[input]\nscan_topic = \"RLASER\"\n".into();
+        frame(&mut app);
+        frame(&mut app);
+        assert_eq!(handed.borrow().len(), 2, "{:?}", handed.borrow());
+        assert_eq!(
+            handed.borrow()[1],
+            (
+                "improved".into(),
+                "[input]\nscan_topic = \"RLASER\"\n".into()
+            )
+        );
     }
 }

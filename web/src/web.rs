@@ -42,6 +42,13 @@ impl WebBackend {
         inbox.lock().unwrap_or_else(|p| p.into_inner()).push(msg);
     }
 
+    fn no_upload_input(&self) {
+        Self::push(
+            &self.inbox,
+            Incoming::Error("the page has no upload input".into()),
+        );
+    }
+
     /// Connects to a session's live view: all of it, or (an overlay) its
     /// diagnostics only.
     fn connect(&self, id: &str, diagnostics_only: bool) -> Option<Feed> {
@@ -163,17 +170,24 @@ impl Backend for WebBackend {
         self.overlay = id.and_then(|id| self.connect(id, true));
     }
 
-    fn pick_and_upload(&mut self, mode: &str) {
+    fn set_upload_options(&mut self, mode: &str, config: &str) {
+        let set = window().and_then(|w| {
+            let f = js_sys::Reflect::get(&w, &"mapwright_set_upload".into())?;
+            f.dyn_into::<js_sys::Function>()?
+                .call2(&JsValue::NULL, &mode.into(), &config.into())
+        });
+        if set.is_err() {
+            self.no_upload_input();
+        }
+    }
+
+    fn pick_and_upload(&mut self) {
         let picked = window().and_then(|w| {
             let f = js_sys::Reflect::get(&w, &"mapwright_pick".into())?;
-            f.dyn_into::<js_sys::Function>()?
-                .call1(&JsValue::NULL, &mode.into())
+            f.dyn_into::<js_sys::Function>()?.call0(&JsValue::NULL)
         });
         if picked.is_err() {
-            Self::push(
-                &self.inbox,
-                Incoming::Error("the page has no upload input".into()),
-            );
+            self.no_upload_input();
         }
     }
 
