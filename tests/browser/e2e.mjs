@@ -279,6 +279,31 @@ try {
   assert.ok(refusal >= 0, 'the 422 was logged');
   errors.splice(refusal, 1);
   console.log(`config: a dropped upload ran ${droppedRow.mode} with scan_topic = "FLASER"; a misspelt key was refused: ${s.upload.error}`);
+  // "rerun ⚙" reruns the selected (dropped) session in the app's options,
+  // here with a line more typed. The diagnostics window, over the session
+  // list, is closed first.
+  const diagnosticsButton = center((await state(page)).rects.diagnostics_button);
+  await page.mouse.click(diagnosticsButton.x, diagnosticsButton.y);
+  await waitForState(page, (s) => !s.diagnostics_open, 'the diagnostics to close', 10000);
+  await page.mouse.click(configText.x, configText.y);
+  await page.keyboard.press('Control+End');
+  await page.keyboard.press('Enter');
+  await page.keyboard.type('reorder_window_s = 0.25');
+  s = await waitForState(page, (s) => s.upload_options.config.includes('0.25') && s.selected === dropped && s.rects.rerun_options, 'the added line', 10000);
+  const rerunButton = center(s.rects.rerun_options);
+  // Hovered first: egui takes a press on what the pointer was over.
+  await page.mouse.move(rerunButton.x, rerunButton.y);
+  await page.waitForTimeout(200);
+  await page.mouse.click(rerunButton.x, rerunButton.y);
+  let rerunConfig = '';
+  for (let i = 0; i < 300 && !/reorder_window_s = 0.25/.test(rerunConfig); i++) {
+    await new Promise((done) => setTimeout(done, 200));
+    const row = await (await fetch(`${server.url}/api/sessions/${dropped}`)).json();
+    if (row.state === 'finished') rerunConfig = await (await fetch(`${server.url}/api/sessions/${dropped}/config.toml`)).text();
+  }
+  assert.match(rerunConfig, /reorder_window_s = 0.25/, `rerun ⚙ reran in the typed config (app error: ${(await state(page)).error})`);
+  assert.match(rerunConfig, /scan_topic = "FLASER"/);
+  console.log('rerun ⚙: the session reran in the typed config');
   await page.screenshot({ path: join(artifacts, 'config.png') });
 
   // Delete through the API: the page drops the selection.

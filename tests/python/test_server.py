@@ -305,6 +305,59 @@ def jumped_sample(scans=600, after=300, jump_m=1000.0):
     return ("\n".join(out) + "\n").encode()
 
 
+def two_laser_sample(scans=300):
+    """The sample's first `scans` scans, each again as a rear laser's."""
+    out, n = [], 0
+    for line in gzip.decompress(SAMPLE.read_bytes()).decode().splitlines():
+        if line.startswith("FLASER"):
+            n += 1
+            if n > scans:
+                break
+            out += [line, "RLASER" + line[len("FLASER"):]]
+        else:
+            out.append(line)
+    return ("\n".join(out) + "\n").encode()
+
+
+def test_a_rerun_takes_a_new_config_and_mode_and_a_bad_one_changes_nothing(server):
+    """A log with two lasers maps the first and says so; rerun with the
+    other named in a new config, it maps that one without the warning; a
+    config the engine cannot use is refused and the session keeps its own;
+    a new mode alone keeps the config."""
+    sid = server.create("two lasers")
+    server.request("PUT", f"/api/sessions/{sid}/log", two_laser_sample(), AUTH)
+    s = server.wait(sid)
+    assert s["state"] == "finished" and s["mode"] == "baseline", s
+    assert s["warnings"] == [
+        "the log has more than one scan stream: 'FLASER' is used, 'RLASER' is not "
+        "(set `scan_topic` under [input] in the config to choose)"], s["warnings"]
+
+    rear = '[input]\nscan_topic = "RLASER"\n'
+    status, _ = server.json("POST", f"/api/sessions/{sid}/rerun", {"config": rear}, AUTH)
+    assert status == 202
+    s = server.wait(sid)
+    assert s["state"] == "finished" and s["mode"] == "baseline" and s["warnings"] == [], s
+    config = server.request("GET", f"/api/sessions/{sid}/config.toml")[1].decode()
+    assert 'scan_topic = "RLASER"' in config, config
+
+    for bad in ({"config": "[input]\nscan_topik = 1\n"}, {"mode": "fastest"},
+                {"config": rear, "colour": "red"}):
+        status, body = server.json("POST", f"/api/sessions/{sid}/rerun", bad, AUTH)
+        assert status == 422, (bad, status, body)
+    status, _ = server.request("POST", f"/api/sessions/{sid}/rerun", b"{not json", AUTH)
+    assert status == 422
+    # Nothing was changed or started by the refusals.
+    _, s = server.json("GET", f"/api/sessions/{sid}")
+    assert s["state"] == "finished" and s["mode"] == "baseline", s
+
+    status, _ = server.json("POST", f"/api/sessions/{sid}/rerun", {"mode": "improved"}, AUTH)
+    assert status == 202
+    s = server.wait(sid)
+    assert s["state"] == "finished" and s["mode"] == "improved" and s["warnings"] == [], s
+    config = server.request("GET", f"/api/sessions/{sid}/config.toml")[1].decode()
+    assert 'scan_topic = "RLASER"' in config and 'mode = "improved"' in config, config
+
+
 def test_a_runs_warnings_are_the_sessions_and_a_rerun_replaces_them(server):
     """The engine's warnings reach the session (in the list the web app
     polls, and one session's GET): here the scans it skipped after the pose

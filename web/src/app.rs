@@ -68,8 +68,9 @@ pub trait Backend {
     fn pick_and_upload(&mut self);
     /// Deletes a session.
     fn delete(&mut self, id: &str);
-    /// Reruns a session from its stored log.
-    fn rerun(&mut self, id: &str);
+    /// Reruns a session from its stored log; in a new mode and config
+    /// (TOML over the defaults) if given.
+    fn rerun(&mut self, id: &str, options: Option<(&str, &str)>);
     /// What arrived since the last call.
     fn poll(&mut self) -> Vec<Incoming>;
     /// The last upload.
@@ -98,6 +99,8 @@ struct Rects {
     timeline_slider: [f32; 4],
     /// The Download menu's button, when a session is selected.
     download: Option<[f32; 4]>,
+    /// The selected session's "rerun ⚙" button.
+    rerun_options: Option<[f32; 4]>,
 }
 
 fn rect4(r: Rect) -> [f32; 4] {
@@ -441,6 +444,7 @@ impl App {
         ui.heading("Sessions");
         let mut clicked = None;
         let (mut delete, mut rerun) = (None, None);
+        let mut rerun_options_rect = None;
         egui::ScrollArea::vertical().show(ui, |ui| {
             for s in &self.sessions {
                 let selected = self.selected.as_deref() == Some(s.id.as_str());
@@ -506,7 +510,16 @@ impl App {
                     }
                     ui.horizontal(|ui| {
                         if ui.small_button("rerun").clicked() {
-                            rerun = Some(s.id.clone());
+                            rerun = Some((s.id.clone(), false));
+                        }
+                        let with_options = ui
+                            .small_button("rerun ⚙")
+                            .on_hover_text("rerun in the mode and config of the top bar");
+                        if selected {
+                            rerun_options_rect = Some(rect4(with_options.rect));
+                        }
+                        if with_options.clicked() {
+                            rerun = Some((s.id.clone(), true));
                         }
                         if ui.small_button("delete").clicked() {
                             delete = Some(s.id.clone());
@@ -515,11 +528,13 @@ impl App {
                 });
             }
         });
+        self.rects.rerun_options = rerun_options_rect;
         if let Some(id) = clicked {
             self.select(id);
         }
-        if let Some(id) = rerun {
-            self.backend.rerun(&id);
+        if let Some((id, with_options)) = rerun {
+            let options = with_options.then(|| self.upload.options());
+            self.backend.rerun(&id, options);
         }
         if let Some(id) = delete {
             self.backend.delete(&id);
@@ -654,7 +669,7 @@ mod tests {
         }
         fn pick_and_upload(&mut self) {}
         fn delete(&mut self, _: &str) {}
-        fn rerun(&mut self, _: &str) {}
+        fn rerun(&mut self, _: &str, _: Option<(&str, &str)>) {}
         fn poll(&mut self) -> Vec<Incoming> {
             std::mem::take(&mut *self.inbox.borrow_mut())
         }

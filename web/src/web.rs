@@ -117,10 +117,19 @@ impl WebBackend {
 
     /// A request whose answer only matters through the next session list.
     fn send(&self, method: &str, url: String) {
-        let request = ehttp::Request {
+        self.send_with(method, url, None);
+    }
+
+    /// The same with a JSON body.
+    fn send_with(&self, method: &str, url: String, json: Option<String>) {
+        let mut request = ehttp::Request {
             method: method.into(),
             ..ehttp::Request::get(url)
         };
+        if let Some(body) = json {
+            request.body = body.into_bytes();
+            request.headers.insert("Content-Type", "application/json");
+        }
         let inbox = self.inbox.clone();
         ehttp::fetch(request, move |r| match r {
             Ok(r) if r.ok => {}
@@ -195,8 +204,12 @@ impl Backend for WebBackend {
         self.send("DELETE", format!("/api/sessions/{id}"));
     }
 
-    fn rerun(&mut self, id: &str) {
-        self.send("POST", format!("/api/sessions/{id}/rerun"));
+    fn rerun(&mut self, id: &str, options: Option<(&str, &str)>) {
+        // A blank config is the defaults, as for an upload.
+        let body = options.map(|(mode, config)| {
+            serde_json::json!({ "mode": mode, "config": config }).to_string()
+        });
+        self.send_with("POST", format!("/api/sessions/{id}/rerun"), body);
     }
 
     fn poll(&mut self) -> Vec<Incoming> {

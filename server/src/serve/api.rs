@@ -146,27 +146,44 @@ pub async fn create(
         ));
     }
     let mut config = match &req.config {
-        Some(text) if text.len() > 64 * 1024 => {
-            return Err(ApiError::new(
-                StatusCode::UNPROCESSABLE_ENTITY,
-                "config is larger than 64 KiB",
-            ));
-        }
-        Some(text) => SlamConfig::from_toml(text)
-            .map_err(|e| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, format!("config: {e}")))?,
+        Some(text) => parse_config(text)?,
         None => SlamConfig::default(),
     };
     if let Some(mode) = &req.mode {
-        config.mode = mode
-            .parse()
-            .map_err(|e: String| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, e))?;
+        set_mode(&mut config, mode)?;
     }
-    let mode = serde_json::to_value(config.mode)
+    let id = app
+        .store
+        .create(name, &mode_name(&config), &config.to_toml())?;
+    Ok((StatusCode::CREATED, Json(json!({ "id": id }))))
+}
+
+/// A session config from the TOML a client sent (over the defaults).
+fn parse_config(text: &str) -> ApiResult<SlamConfig> {
+    if text.len() > 64 * 1024 {
+        return Err(ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "config is larger than 64 KiB",
+        ));
+    }
+    SlamConfig::from_toml(text)
+        .map_err(|e| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, format!("config: {e}")))
+}
+
+/// Sets the mode a client named (`baseline`, `improved`).
+fn set_mode(config: &mut SlamConfig, mode: &str) -> ApiResult<()> {
+    config.mode = mode
+        .parse()
+        .map_err(|e: String| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, e))?;
+    Ok(())
+}
+
+/// The mode's name, as the session row stores it.
+fn mode_name(config: &SlamConfig) -> String {
+    serde_json::to_value(config.mode)
         .ok()
         .and_then(|v| v.as_str().map(str::to_string))
-        .unwrap_or_default();
-    let id = app.store.create(name, &mode, &config.to_toml())?;
-    Ok((StatusCode::CREATED, Json(json!({ "id": id }))))
+        .unwrap_or_default()
 }
 
 /// A session as the API shows it. `listed`: as a row of the list, which
@@ -335,14 +352,40 @@ fn too_large(limit: u64) -> ApiError {
     )
 }
 
-/// `POST /api/sessions/{id}/rerun`: runs the stored log again.
+/// What `POST /api/sessions/{id}/rerun` may take: each one given replaces
+/// the session's own.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RerunOptions {
+    /// `baseline` or `improved`; the session's mode if absent.
+    #[serde(default)]
+    pub mode: Option<String>,
+    /// TOML over the defaults, replacing the session's; the session's if
+    /// absent. Its own `mode` key yields to the mode above.
+    #[serde(default)]
+    pub config: Option<String>,
+}
+
+/// `POST /api/sessions/{id}/rerun`: runs the stored log again, in a new
+/// mode or config if the body (JSON, optional) names one.
 pub async fn rerun(
     AxumState(app): AxumState<Arc<App>>,
     Path(id): Path<String>,
     headers: HeaderMap,
+    body: axum::body::Bytes,
 ) -> ApiResult<(StatusCode, Json<serde_json::Value>)> {
     authorize(&app, &headers, true)?;
     let id = checked_id(&id)?.to_string();
+    let options: RerunOptions = if body.iter().all(u8::is_ascii_whitespace) {
+        RerunOptions::default()
+    } else {
+        serde_json::from_slice(&body).map_err(|e| {
+            ApiError::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                format!("rerun options: {e}"),
+            )
+        })?
+    };
     let row = session_row(&app, &id)?;
     if app.jobs.is_running(&id) || row.state == State::Created {
         return Err(ApiError::new(
@@ -351,13 +394,25 @@ pub async fn rerun(
         ));
     }
     let dir = app.store.dir(&id);
-    let config = session_config(&app, &id)?;
+    let stored = session_config(&app, &id)?;
+    let mut config = match &options.config {
+        Some(text) => parse_config(text)?,
+        None => stored.clone(),
+    };
+    config.mode = stored.mode;
+    if let Some(mode) = &options.mode {
+        set_mode(&mut config, mode)?;
+    }
     let Some((source, size)) = Source::stored(&dir, false) else {
         return Err(ApiError::new(
             StatusCode::CONFLICT,
             "the session has no stored log",
         ));
     };
+    if config != stored {
+        app.store
+            .set_options(&id, &mode_name(&config), &config.to_toml())?;
+    }
     app.store.set_state(&id, State::Queued, None)?;
     app.jobs.start(&id, config, source, size)?;
     Ok((StatusCode::ACCEPTED, Json(json!({ "id": id }))))

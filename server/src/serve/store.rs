@@ -171,6 +171,15 @@ impl Store {
             .optional()?)
     }
 
+    /// Replaces a session's mode and configuration (a rerun in new ones).
+    pub fn set_options(&self, id: &str, mode: &str, config_toml: &str) -> anyhow::Result<()> {
+        self.db().execute(
+            "UPDATE sessions SET mode = ?2, config = ?3 WHERE id = ?1",
+            params![id, mode, config_toml],
+        )?;
+        Ok(())
+    }
+
     /// Sets a session's state (and error message).
     pub fn set_state(&self, id: &str, state: State, error: Option<&str>) -> anyhow::Result<()> {
         let db = self.db();

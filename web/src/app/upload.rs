@@ -36,6 +36,11 @@ impl UploadOptions {
             .is_none_or(|(m, c)| *m != self.mode || *c != self.config)
     }
 
+    /// The mode and config, for a rerun in them.
+    pub(super) fn options(&self) -> (&str, &str) {
+        (&self.mode, &self.config)
+    }
+
     /// For the test hook: what the next upload's session gets.
     pub(super) fn json(&self) -> serde_json::Value {
         serde_json::json!({ "mode": self.mode, "config": self.config })
