@@ -7,7 +7,9 @@
 It creates the session, then subscribes (as raw CDR, so nothing is decoded
 here) to every `sensor_msgs/msg/LaserScan`, `sensor_msgs/msg/Imu` and
 `nav_msgs/msg/Odometry` topic it discovers, or to the `--topic` ones, and to
-`/tf_static` (the laser's mounting), and sends each message as one frame of
+`/tf_static` (the laser's mounting) — and to `/tf` where the robot publishes
+no odometry topic, since its odom → base transform is then the odometry —
+and sends each message as one frame of
 the ingest framing (`engine/src/logs/ingest.rs`) over
 `/api/sessions/{id}/ingest` (the engine times it by its header stamp). Topics that appear
 later are picked up within a second. Ctrl-C ends the log: the server then
@@ -142,11 +144,15 @@ def main(argv=None):
         return lambda cdr: ingest.send(topic, message_type, cdr, node.get_clock().now().nanoseconds)
 
     def discover():
-        for topic, types in node.get_topic_names_and_types():
+        graph = node.get_topic_names_and_types()
+        has_odometry = any(ODOMETRY in types for _, types in graph)
+        for topic, types in graph:
             if topic in subscriptions:
                 continue
             if topic == "/tf_static" and TF_MESSAGE in types:
                 message_type, qos = TF_MESSAGE, latched
+            elif topic == "/tf" and TF_MESSAGE in types and not has_odometry:
+                message_type, qos = TF_MESSAGE, sensors
             elif (not args.topic or topic in args.topic) and (
                     found := [t for t in types if t in SENSOR_TYPES]):
                 message_type, qos = found[0], sensors

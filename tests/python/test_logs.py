@@ -281,3 +281,44 @@ def test_ros2_bag_directories_and_sqlite3_bags_map_as_the_ros1_bag(data, mapwrig
         assert got["by_topic"]["/scan"]["count"] == original["by_topic"]["/scan"]["count"] == 360
         mapwright("run", path, "--out", tmp_path / "out")
         assert (tmp_path / "out" / "trajectory.tum").read_bytes() == expected, path
+
+
+def test_odometry_from_tf_maps_as_the_odometry_topic(tf_odometry_sample, mapwright, info, tmp_path):
+    """A bag as slam_toolbox takes it: no odometry topic, the wheel odometry
+    only as /tf's odom → base_footprint (among other transforms), and the
+    laser mounted through a chain of static transforms. It maps as the same
+    log with its /odom topic, to 1e-6 m and rad, and `fuse` fuses it; with
+    `tf_odometry` off neither has odometry."""
+    with_odom, tf_only = tf_odometry_sample
+    streams = info(tf_only)["by_topic"]
+    assert sorted(streams) == ["/scan", "/tf", "/tf_static"], sorted(streams)
+
+    def trajectory(log, *config):
+        run = tmp_path / f"run-{log.stem}-{len(config)}"
+        args = ["run", log, "--out", run]
+        if config:
+            (tmp_path / "c.toml").write_text("\n".join(config) + "\n")
+            args += ["--config", tmp_path / "c.toml"]
+        proc = mapwright(*args)
+        lines = (run / "trajectory.tum").read_text().split("\n")
+        return [list(map(float, l.split())) for l in lines if l], proc.stderr
+
+    expected, _ = trajectory(with_odom)
+    got, warnings = trajectory(tf_only)
+    assert "warning" not in warnings, warnings
+    assert len(got) == len(expected) > 600
+    worst = max(abs(a - b) for g, e in zip(got, expected) for a, b in zip(g, e))
+    assert worst < 1e-6, worst
+    # `fuse` takes it too: a fused pose per odometry transform (the /odom
+    # messages' twist, which the transforms lack, makes the two estimates
+    # differ a little), and none with `tf_odometry` off.
+    mapwright("fuse", tf_only, "--filter", "aukf", "--out", tmp_path / "fused.tum")
+    odom_count = sum(1 for m in mcap_messages(with_odom) if m[0] == "/odom")
+    assert (tmp_path / "fused.tum").read_text().count("\n") == odom_count > 1800
+    (tmp_path / "off.toml").write_text("[input]\ntf_odometry = false\n")
+    off = mapwright("fuse", tf_only, "--config", tmp_path / "off.toml", check=False)
+    assert off.returncode != 0 and "no wheel odometry" in off.stderr, off.stderr
+    without, _ = trajectory(tf_only, "[input]", "tf_odometry = false")
+    differ = len(without) != len(expected) or max(
+        abs(a - b) for g, e in zip(without, expected) for a, b in zip(g, e)) > 1e-3
+    assert differ, "the run without /tf odometry mapped the same"

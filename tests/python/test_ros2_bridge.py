@@ -114,6 +114,29 @@ def test_bridged_messages_map_as_the_file_does(sample_mcap, mapwright, tmp_path,
         server.stop()
 
 
+def test_a_robot_without_an_odometry_topic_sends_its_tf(tf_odometry_sample, mapwright, tmp_path,
+                                                       monkeypatch, capsys):
+    """Where no odometry topic is published, /tf carries the odometry: the
+    bridge forwards it, and the map is the file's."""
+    _, tf_only = tf_odometry_sample
+    mapwright("run", tf_only, "--out", tmp_path / "run")
+    ros = FakeRos([("/scan", [bridge.LASER_SCAN]), ("/tf_static", [bridge.TF_MESSAGE]),
+                   ("/tf", [bridge.TF_MESSAGE])], list(messages(tf_only)))
+    for name, module in ros.modules.items():
+        monkeypatch.setitem(sys.modules, name, module)
+    server = Server(tmp_path / "data")
+    try:
+        bridge.main(["--to", f"http://{server.host}:{server.port}", "--name", "tf", "--token", TOKEN])
+        assert sorted(ros.subscriptions) == ["/scan", "/tf", "/tf_static"]
+        sid = capsys.readouterr().out.split("into session ")[1].split(";")[0]
+        s = server.wait(sid)
+        assert s["state"] == "finished" and s["warnings"] == [], s
+        tum = server.request("GET", f"/api/sessions/{sid}/trajectory.tum")[1]
+        assert tum == (tmp_path / "run" / "trajectory.tum").read_bytes()
+    finally:
+        server.stop()
+
+
 def test_a_refused_stream_is_a_clear_error(tmp_path):
     server = Server(tmp_path / "data")
     try:

@@ -8,7 +8,7 @@ use crate::eval::Trajectory;
 use crate::geometry::Rigid2;
 use crate::logs::select::{PassedOver, SelectOptions, Selection};
 use crate::logs::{LogError, LogReader, MessageData};
-use crate::sensor::NavSatFix;
+use crate::sensor::{NavSatFix, Pose2, TfOdometry};
 
 /// What a replay produced.
 #[derive(Debug, Clone, Default)]
@@ -38,6 +38,10 @@ pub fn replay(
     config: &UkfConfig,
     mut on_update: impl FnMut(i64, &UpdateDiagnostics),
 ) -> Result<Replay, LogError> {
+    let mut tf_odometry = options
+        .tf_odometry
+        .then(|| TfOdometry::new(&options.odom_frame, options.base_frame.as_deref()));
+    let mut odometry_messages = 0u64;
     let mut selection = Selection::new(reader, options);
     let mut fuser = Fuser::new(kind, config);
     let mut out = Replay::default();
@@ -50,6 +54,7 @@ pub fn replay(
                 out.imu_messages += 1;
             }
             MessageData::Odometry(odom) => {
+                odometry_messages += 1;
                 if let Some(d) = fuser.add_odometry(t, odom) {
                     on_update(t, &d);
                 }
@@ -59,14 +64,22 @@ pub fn replay(
             MessageData::Scan(scan) => {
                 // CARMEN logs carry odometry on the scan lines.
                 if let Some(p) = scan.odom_pose {
-                    if let Some(d) = fuser.add_odometry_pose(t, p) {
-                        on_update(t, &d);
-                    }
-                    out.raw_odometry.push((t, Rigid2::from(p)));
-                    out.trajectory.push((t, Rigid2::from(fuser.pose())));
+                    odometry_pose(&mut fuser, &mut out, &mut on_update, t, p);
                 }
             }
             MessageData::NavSatFix(fix) => out.fixes.push((t, fix.clone())),
+            // Odometry from /tf while no odometry topic speaks, as in SLAM.
+            MessageData::Transforms {
+                is_static: false,
+                transforms,
+            } if odometry_messages == 0 => {
+                for (t, p) in tf_odometry
+                    .iter_mut()
+                    .flat_map(|tf| tf.poses(transforms, t))
+                {
+                    odometry_pose(&mut fuser, &mut out, &mut on_update, t, p);
+                }
+            }
             MessageData::Transforms { .. } | MessageData::Other(_) => {}
         }
     }
@@ -74,4 +87,19 @@ pub fn replay(
     out.odometry_lag_s = fuser.filter().and_then(|f| f.odometry_lag_s());
     out.gyro_spikes = fuser.gyro_spikes();
     Ok(out)
+}
+
+/// Fuses an odometry pose (from a scan line or `/tf`) and records it.
+fn odometry_pose(
+    fuser: &mut Fuser,
+    out: &mut Replay,
+    on_update: &mut impl FnMut(i64, &UpdateDiagnostics),
+    t: i64,
+    p: Pose2,
+) {
+    if let Some(d) = fuser.add_odometry_pose(t, p) {
+        on_update(t, &d);
+    }
+    out.raw_odometry.push((t, Rigid2::from(p)));
+    out.trajectory.push((t, Rigid2::from(fuser.pose())));
 }

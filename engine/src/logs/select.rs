@@ -14,7 +14,8 @@ use std::fmt;
 
 use super::{LogError, LogReader, Message, Result, StreamInfo, StreamKind};
 
-/// Which streams to use and how far to reorder.
+/// Which streams to use, how far to reorder, and where odometry may come
+/// from besides an odometry topic.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SelectOptions {
@@ -28,6 +29,14 @@ pub struct SelectOptions {
     pub gps_topic: Option<String>,
     /// Messages are reordered by time within this window, seconds.
     pub reorder_window_s: f64,
+    /// Where the log has no odometry topic, take the wheel odometry from
+    /// `/tf`: the transforms from `odom_frame` to `base_frame`.
+    pub tf_odometry: bool,
+    /// The odometry frame of `/tf` odometry.
+    pub odom_frame: String,
+    /// The robot's frame under `odom_frame`; default the first child of it
+    /// seen. Sensor mountings are composed up to it.
+    pub base_frame: Option<String>,
 }
 
 impl Default for SelectOptions {
@@ -38,6 +47,9 @@ impl Default for SelectOptions {
             odom_topic: None,
             gps_topic: None,
             reorder_window_s: 0.5,
+            tf_odometry: true,
+            odom_frame: "odom".into(),
+            base_frame: None,
         }
     }
 }

@@ -4,6 +4,8 @@
 //!   readers produce them;
 //! - [`extrinsics`] — each sensor's pose on the robot, from static
 //!   transforms;
+//! - [`tf_odometry`] — wheel odometry from `/tf`, for logs with no
+//!   odometry topic;
 //! - [`range_data`] — a scan turned into points (returns) and no-return rays
 //!   (misses) in some frame;
 //! - [`filters`] — the range filter, the voxel filter and Cartographer's
@@ -13,7 +15,9 @@ pub mod extrinsics;
 pub mod filters;
 mod messages;
 pub mod range_data;
+pub mod tf_odometry;
 
 pub use extrinsics::Extrinsics;
 pub use messages::*;
 pub use range_data::RangeData;
+pub use tf_odometry::TfOdometry;

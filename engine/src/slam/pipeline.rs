@@ -19,7 +19,7 @@ use crate::grid::export::{OccupancyMap, merge};
 use crate::grid::submaps::Submap;
 use crate::logs::select::Selection;
 use crate::logs::{LogError, LogReader, Message, MessageData};
-use crate::sensor::Extrinsics;
+use crate::sensor::{Extrinsics, TfOdometry};
 
 /// Why a run failed.
 #[derive(Debug, thiserror::Error)]
@@ -141,6 +141,11 @@ pub struct Slam {
     last_node_local: Rigid2,
     /// Scan time → the stamp the log printed, where the reader repaired it.
     logged_stamps: HashMap<i64, i64>,
+    /// Odometry-topic messages handled.
+    odometry_messages: u64,
+    /// Odometry from `/tf` (`input.tf_odometry`), used while there is no
+    /// odometry topic.
+    tf_odometry: Option<TfOdometry>,
 }
 
 impl Slam {
@@ -185,6 +190,10 @@ impl Slam {
             scan_poses: Vec::new(),
             last_node_local: Rigid2::identity(),
             logged_stamps: HashMap::new(),
+            odometry_messages: 0,
+            tf_odometry: config.input.tf_odometry.then(|| {
+                TfOdometry::new(&config.input.odom_frame, config.input.base_frame.as_deref())
+            }),
         })
     }
 
@@ -210,8 +219,22 @@ impl Slam {
                 is_static: true,
                 transforms,
             } => self.extrinsics.add(transforms),
+            // Until an odometry topic speaks, `/tf` may carry the odometry.
+            MessageData::Transforms {
+                is_static: false,
+                transforms,
+            } if self.odometry_messages == 0 => {
+                if let Some(tf) = &mut self.tf_odometry {
+                    for (time_ns, pose) in tf.poses(transforms, msg.time_ns) {
+                        self.local.add_odometry_pose(time_ns, pose);
+                    }
+                }
+            }
             MessageData::Imu(imu) => self.local.motion().add_imu(msg.time_ns, imu),
-            MessageData::Odometry(odom) => self.local.add_odometry(msg.time_ns, odom),
+            MessageData::Odometry(odom) => {
+                self.odometry_messages += 1;
+                self.local.add_odometry(msg.time_ns, odom);
+            }
             MessageData::Scan(scan) => {
                 if let Some(p) = scan.odom_pose {
                     self.local.add_odometry_pose(msg.time_ns, p);
@@ -220,7 +243,8 @@ impl Slam {
                     self.logged_stamps.insert(msg.time_ns, logged);
                 }
                 self.scans += 1;
-                let extrinsic = self.extrinsics.of(&scan.frame_id);
+                let base = self.tf_odometry.as_ref().and_then(TfOdometry::base_frame);
+                let extrinsic = self.extrinsics.of_in(&scan.frame_id, base);
                 match self.local.add_scan(msg.time_ns, scan, &extrinsic) {
                     Ok(result) => self.on_scan(result, sink),
                     Err(Skipped::NoReturns) => {
