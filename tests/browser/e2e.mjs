@@ -282,7 +282,11 @@ try {
   // "rerun ⚙" reruns the selected (dropped) session in the app's options,
   // here with a line more typed. The diagnostics window, over the session
   // list, is closed first.
-  const diagnosticsButton = center((await state(page)).rects.diagnostics_button);
+  // The refusal's long message had pushed the Diagnostics button off the
+  // page; messages now come last in the bar, cut to it.
+  s = await state(page);
+  assert.ok(inView(s.rects.diagnostics_button, 1280, 800), `Diagnostics button at ${s.rects.diagnostics_button}`);
+  const diagnosticsButton = center(s.rects.diagnostics_button);
   await page.mouse.click(diagnosticsButton.x, diagnosticsButton.y);
   await waitForState(page, (s) => !s.diagnostics_open, 'the diagnostics to close', 10000);
   await page.mouse.click(configText.x, configText.y);

@@ -1,6 +1,7 @@
 """Mapwright's readers and MCAP writer checked against independent
 implementations: the `mcap` / `mcap-ros2-support` packages and `rosbags`."""
 
+import json
 import math
 import subprocess
 import sys
@@ -289,7 +290,7 @@ def test_odometry_from_tf_maps_as_the_odometry_topic(tf_odometry_sample, mapwrig
     laser mounted through a chain of static transforms. It maps as the same
     log with its /odom topic, to 1e-6 m and rad, and `fuse` fuses it; with
     `tf_odometry` off neither has odometry."""
-    with_odom, tf_only = tf_odometry_sample
+    with_odom, tf_only, _ = tf_odometry_sample
     streams = info(tf_only)["by_topic"]
     assert sorted(streams) == ["/scan", "/tf", "/tf_static"], sorted(streams)
 
@@ -322,3 +323,24 @@ def test_odometry_from_tf_maps_as_the_odometry_topic(tf_odometry_sample, mapwrig
     differ = len(without) != len(expected) or max(
         abs(a - b) for g, e in zip(without, expected) for a, b in zip(g, e)) > 1e-3
     assert differ, "the run without /tf odometry mapped the same"
+
+
+def test_a_laser_hung_upside_down_maps_as_one_upright(tf_odometry_sample, data, mapwright, tmp_path):
+    """The same bag with its laser rolled over (its z axis down, the scans
+    mirrored, as such a laser sees the plane) maps as well as the upright
+    one against the ACES ground truth inside the sample's 300 s (taken as
+    unmirrored, the map was 14 m off). The beams' angles differ from the
+    upright's by float rounding (1e-7 rad), enough to move the run's
+    discrete choices: the two trajectories are 5 cm apart, RMS."""
+    _, upright, upside_down = tf_odometry_sample
+    relations = data / "aces" / "aces.relations"
+    errors = []
+    for log in (upright, upside_down):
+        mapwright("run", log, "--out", tmp_path / log.stem)
+        scans = tmp_path / log.stem / "scans.tum"
+        errors.append(json.loads(mapwright("eval", scans, "--relations", relations, "--json").stdout))
+    for e in errors:
+        assert e["relations"] == 290 and e["trans_abs_mean_m"] < 0.040 and e["rot_abs_mean_deg"] < 0.45, e
+    apart = json.loads(mapwright("eval", tmp_path / "upside-down" / "scans.tum", "--reference",
+                                 tmp_path / "tf" / "scans.tum", "--json").stdout)
+    assert apart["matched"] == 1852 and apart["ate_rmse_m"] < 0.15, apart

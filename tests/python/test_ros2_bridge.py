@@ -118,7 +118,7 @@ def test_a_robot_without_an_odometry_topic_sends_its_tf(tf_odometry_sample, mapw
                                                        monkeypatch, capsys):
     """Where no odometry topic is published, /tf carries the odometry: the
     bridge forwards it, and the map is the file's."""
-    _, tf_only = tf_odometry_sample
+    _, tf_only, _ = tf_odometry_sample
     mapwright("run", tf_only, "--out", tmp_path / "run")
     ros = FakeRos([("/scan", [bridge.LASER_SCAN]), ("/tf_static", [bridge.TF_MESSAGE]),
                    ("/tf", [bridge.TF_MESSAGE])], list(messages(tf_only)))

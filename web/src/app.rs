@@ -433,8 +433,13 @@ impl App {
                     ui.separator();
                     let d = ui.toggle_value(&mut self.show_diagnostics, "Diagnostics");
                     self.rects.diagnostics_button = rect4(d.rect);
+                    // Messages last, cut to the bar (whole on hover), so a
+                    // long one pushes no control off the page.
+                    self.upload_status(ui);
                     if let Some(e) = &self.error {
-                        ui.colored_label(Color32::RED, e);
+                        ui.add(
+                            egui::Label::new(egui::RichText::new(e).color(Color32::RED)).truncate(),
+                        );
                     }
                 });
             });

@@ -5,7 +5,7 @@ use std::collections::HashSet;
 
 use nalgebra::Point2;
 
-use super::{LaserScan, RangeData};
+use super::{LaserScan, Mounting, RangeData};
 use crate::geometry::{Rigid2, interpolate};
 
 /// Range filter parameters (Cartographer's `trajectory_builder_2d`).
@@ -67,7 +67,7 @@ const MAX_SWEEP_S: f64 = 1.0;
 
 /// Turns a scan into range data in the tracking frame at the scan's stamp.
 ///
-/// `sensor_to_tracking` places the sensor (laser → base). Readings at or
+/// `mounting` places the sensor (laser → base). Readings at or
 /// beyond the scan's own `range_max`, and +∞, are no-returns. With a
 /// `sweep` and a scan that times its beams (`time_increment` > 0, beam
 /// `i` taken `i · time_increment` after the stamp, as ROS has it), each
@@ -75,10 +75,11 @@ const MAX_SWEEP_S: f64 = 1.0;
 /// a sweep said to last over 1 s is taken as it is.
 pub fn range_filter(
     scan: &LaserScan,
-    sensor_to_tracking: &Rigid2,
+    mounting: &Mounting,
     config: &RangeFilterConfig,
     sweep: Option<&SweepMotion>,
 ) -> (RangeData, RangeFilterStats) {
+    let sensor_to_tracking = &mounting.pose;
     let sweep_s = f64::from(scan.time_increment) * scan.ranges.len() as f64;
     let sweep = sweep.filter(|_| sweep_s > 0.0 && sweep_s <= MAX_SWEEP_S);
     let mut data = RangeData {
@@ -94,7 +95,6 @@ pub fn range_filter(
     for (i, &r) in scan.ranges.iter().enumerate() {
         let r = f64::from(r);
         let angle = f64::from(scan.angle_min) + i as f64 * f64::from(scan.angle_increment);
-        let (s, c) = angle.sin_cos();
         let place = sweep.map_or(*sensor_to_tracking, |m| {
             m.after(i as f64 * f64::from(scan.time_increment)) * sensor_to_tracking
         });
@@ -102,10 +102,10 @@ pub fn range_filter(
             stats.dropped += 1;
         } else if r >= no_return_at || r > config.max_range {
             let l = config.missing_data_ray_length;
-            data.misses.push(place * Point2::new(c * l, s * l));
+            data.misses.push(mounting.point(&place, angle, l));
             stats.misses += 1;
         } else {
-            data.returns.push(place * Point2::new(c * r, s * r));
+            data.returns.push(mounting.point(&place, angle, r));
             stats.returns += 1;
         }
     }
@@ -238,7 +238,7 @@ mod tests {
         };
         let (d, s) = range_filter(
             &scan,
-            &rigid(0.5, 0.0, 0.0),
+            &Mounting::upright(rigid(0.5, 0.0, 0.0)),
             &RangeFilterConfig::default(),
             None,
         );
@@ -290,8 +290,8 @@ mod tests {
         let config = RangeFilterConfig::default();
         let off_wall = |p: &Point2<f64>| (5.0 - p.x.abs()).abs().min((5.0 - p.y.abs()).abs());
         let worst = |d: &RangeData| d.returns.iter().map(off_wall).fold(0.0, f64::max);
-        let (deskewed, _) = range_filter(&scan, &laser, &config, Some(&sweep));
-        let (raw, _) = range_filter(&scan, &laser, &config, None);
+        let (deskewed, _) = range_filter(&scan, &Mounting::upright(laser), &config, Some(&sweep));
+        let (raw, _) = range_filter(&scan, &Mounting::upright(laser), &config, None);
         assert_eq!(deskewed.returns.len(), n);
         // f32 ranges of up to 7 m: a few micrometres.
         assert!(worst(&deskewed) < 1e-5, "{}", worst(&deskewed));
@@ -301,7 +301,10 @@ mod tests {
             time_increment: 0.0,
             ..scan
         };
-        assert_eq!(range_filter(&untimed, &laser, &config, Some(&sweep)).0, raw);
+        assert_eq!(
+            range_filter(&untimed, &Mounting::upright(laser), &config, Some(&sweep)).0,
+            raw
+        );
     }
 
     #[test]

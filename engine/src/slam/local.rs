@@ -18,7 +18,7 @@ use crate::grid::submaps::{ActiveSubmaps, Submap};
 use crate::matching::weighted_voxel::{WeightSummary, weighted_voxel_filter};
 use crate::matching::{correlative, least_squares};
 use crate::sensor::filters::{SweepMotion, adaptive_voxel_filter, range_filter, voxel_filter};
-use crate::sensor::{LaserScan, Odometry, Pose2, RangeData};
+use crate::sensor::{LaserScan, Mounting, Odometry, Pose2, RangeData};
 
 /// A scan that became a node.
 #[derive(Debug, Clone)]
@@ -204,7 +204,7 @@ impl LocalSlam {
         &mut self,
         time_ns: i64,
         scan: &LaserScan,
-        sensor_to_tracking: &Rigid2,
+        mounting: &Mounting,
     ) -> Result<ScanResult, Skipped> {
         // A scan stamped late was taken where the odometry puts the robot
         // that much earlier: match it there, and hand the motion model the
@@ -232,12 +232,7 @@ impl LocalSlam {
                 motion: last.inverse() * prediction,
                 seconds: (taken_ns - t) as f64 * 1e-9,
             });
-        let (data, _stats) = range_filter(
-            scan,
-            sensor_to_tracking,
-            &self.cfg.range_filter,
-            sweep.as_ref(),
-        );
+        let (data, _stats) = range_filter(scan, mounting, &self.cfg.range_filter, sweep.as_ref());
         if data.returns.is_empty() {
             return Err(Skipped::NoReturns);
         }
@@ -417,7 +412,11 @@ mod tests {
             ..Default::default()
         });
         let result = local
-            .add_scan(1_000_000_000, &arc_scan(0.0), &Rigid2::identity())
+            .add_scan(
+                1_000_000_000,
+                &arc_scan(0.0),
+                &Mounting::upright(Rigid2::identity()),
+            )
             .expect("the scan has returns");
         (local, result)
     }
@@ -432,7 +431,7 @@ mod tests {
                 ..Default::default()
             });
             let scan = arc_scan(time_increment);
-            let identity = Rigid2::identity();
+            let identity = Mounting::upright(Rigid2::identity());
             local
                 .add_scan(900_000_000, &scan, &identity)
                 .expect("returns");
@@ -485,7 +484,11 @@ mod tests {
             local.latency = crate::slam::latency::tests::fed(100_000_000, 1000);
             assert_eq!(local.latency.settled(), Some(0.1));
             let result = local
-                .add_scan(1_000_000_000, &arc_scan(0.0), &Rigid2::identity())
+                .add_scan(
+                    1_000_000_000,
+                    &arc_scan(0.0),
+                    &Mounting::upright(Rigid2::identity()),
+                )
                 .expect("the scan has returns");
             let (x, _, _) = xyt(&result.local_pose);
             assert!(

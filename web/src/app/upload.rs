@@ -61,7 +61,7 @@ const CONFIG_HINT: &str = "# TOML over the defaults (assets/config/default.toml\
                            # scan_topic = \"/scan_front\"";
 
 impl App {
-    /// The top bar's mode, Config, Upload and upload progress.
+    /// The top bar's mode, Config and Upload.
     pub(super) fn upload_controls(&mut self, ui: &mut egui::Ui) {
         let o = &mut self.upload;
         egui::ComboBox::from_id_salt("mode")
@@ -86,15 +86,19 @@ impl App {
         if upload.clicked() {
             self.backend.pick_and_upload();
         }
+    }
+
+    /// The last upload's progress, or why it failed.
+    pub(super) fn upload_status(&mut self, ui: &mut egui::Ui) {
         if let Some(u) = self.backend.upload() {
             match &u.error {
                 Some(e) => {
-                    // One line in the bar, all of it on hover: a TOML
+                    // One line, cut to the bar, all of it on hover: a TOML
                     // error spans several, its reason on the last.
                     let reason = e.lines().rfind(|l| !l.trim().is_empty());
-                    let reason = reason.unwrap_or_default();
-                    ui.colored_label(Color32::RED, format!("{}: {reason}", u.name))
-                        .on_hover_text(e);
+                    let text = format!("{}: {}", u.name, reason.unwrap_or_default());
+                    let label = egui::RichText::new(text).color(Color32::RED);
+                    ui.add(egui::Label::new(label).truncate()).on_hover_text(e);
                 }
                 None => {
                     let f = if u.total > 0.0 {
