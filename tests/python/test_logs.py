@@ -307,6 +307,14 @@ def test_odometry_from_tf_maps_as_the_odometry_topic(tf_odometry_sample, mapwrig
     expected, _ = trajectory(with_odom)
     got, warnings = trajectory(tf_only)
     assert "warning" not in warnings, warnings
+    # What each run says its odometry was.
+    used = [json.loads((tmp_path / f"run-{n}-0" / "summary.json").read_text())["odometry"]
+            for n in ("odom", "tf")]
+    odom_count = sum(1 for m in mcap_messages(with_odom) if m[0] == "/odom")
+    assert used[0] == {"topic_messages": odom_count, "scan_poses": 0, "tf_transforms": 0,
+                       "tf_frames": None}, used[0]
+    assert used[1] == {"topic_messages": 0, "scan_poses": 0, "tf_transforms": odom_count,
+                       "tf_frames": "odom → base_footprint"}, used[1]
     assert len(got) == len(expected) > 600
     worst = max(abs(a - b) for g, e in zip(got, expected) for a, b in zip(g, e))
     assert worst < 1e-6, worst
@@ -314,7 +322,6 @@ def test_odometry_from_tf_maps_as_the_odometry_topic(tf_odometry_sample, mapwrig
     # messages' twist, which the transforms lack, makes the two estimates
     # differ a little), and none with `tf_odometry` off.
     mapwright("fuse", tf_only, "--filter", "aukf", "--out", tmp_path / "fused.tum")
-    odom_count = sum(1 for m in mcap_messages(with_odom) if m[0] == "/odom")
     assert (tmp_path / "fused.tum").read_text().count("\n") == odom_count > 1800
     (tmp_path / "off.toml").write_text("[input]\ntf_odometry = false\n")
     off = mapwright("fuse", tf_only, "--config", tmp_path / "off.toml", check=False)
@@ -323,6 +330,8 @@ def test_odometry_from_tf_maps_as_the_odometry_topic(tf_odometry_sample, mapwrig
     differ = len(without) != len(expected) or max(
         abs(a - b) for g, e in zip(without, expected) for a, b in zip(g, e)) > 1e-3
     assert differ, "the run without /tf odometry mapped the same"
+    none = json.loads((tmp_path / "run-tf-2" / "summary.json").read_text())["odometry"]
+    assert none == {"topic_messages": 0, "scan_poses": 0, "tf_transforms": 0, "tf_frames": None}
 
 
 def test_a_laser_hung_upside_down_maps_as_one_upright(tf_odometry_sample, data, mapwright, tmp_path):

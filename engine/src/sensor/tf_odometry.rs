@@ -25,6 +25,11 @@ impl TfOdometry {
         }
     }
 
+    /// The odometry frame.
+    pub fn odom_frame(&self) -> &str {
+        &self.odom_frame
+    }
+
     /// The robot's frame, once known.
     pub fn base_frame(&self) -> Option<&str> {
         self.base_frame.as_deref()

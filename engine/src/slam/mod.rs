@@ -17,4 +17,4 @@ pub mod pipeline;
 
 pub use config::{Mode, MotionModelKind, PointFilterKind, SlamConfig};
 pub use events::{Event, EventSink};
-pub use pipeline::{RunResult, Slam, SlamError, run_log, run_log_with_snapshots};
+pub use pipeline::{OdometryUsed, RunResult, Slam, SlamError, run_log, run_log_with_snapshots};

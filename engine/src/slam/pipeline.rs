@@ -68,6 +68,43 @@ pub struct RunResult {
     /// Scan time → the stamp the log printed, where the reader repaired
     /// it ([`Message::logged_time_ns`]).
     pub logged_stamps: HashMap<i64, i64>,
+    /// Where the wheel odometry came from.
+    pub odometry: OdometryUsed,
+}
+
+/// The wheel odometry a run had, by source (all zero: scan matching alone
+/// placed the scans).
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize)]
+pub struct OdometryUsed {
+    /// Odometry-topic messages (`nav_msgs/Odometry`, CARMEN `ODOM`).
+    pub topic_messages: u64,
+    /// Poses carried by scan lines (CARMEN).
+    pub scan_poses: u64,
+    /// `/tf` odometry transforms, used while no odometry topic spoke.
+    pub tf_transforms: u64,
+    /// Their frames, `odom → base_footprint`.
+    pub tf_frames: Option<String>,
+}
+
+impl std::fmt::Display for OdometryUsed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let mut parts = Vec::new();
+        if self.topic_messages > 0 {
+            parts.push(format!("{} odometry messages", self.topic_messages));
+        }
+        if self.scan_poses > 0 {
+            parts.push(format!("{} poses on scan lines", self.scan_poses));
+        }
+        if self.tf_transforms > 0 {
+            let frames = self.tf_frames.as_deref().unwrap_or("?");
+            parts.push(format!("{} /tf transforms ({frames})", self.tf_transforms));
+        }
+        if parts.is_empty() {
+            write!(f, "none: scan matching alone placed the scans")
+        } else {
+            write!(f, "{}", parts.join(", "))
+        }
+    }
 }
 
 impl RunResult {
@@ -143,6 +180,8 @@ pub struct Slam {
     logged_stamps: HashMap<i64, i64>,
     /// Odometry-topic messages handled.
     odometry_messages: u64,
+    /// Odometry poses carried by scans (CARMEN).
+    scan_odometry_poses: u64,
     /// Odometry from `/tf` (`input.tf_odometry`), used while there is no
     /// odometry topic.
     tf_odometry: Option<TfOdometry>,
@@ -191,6 +230,7 @@ impl Slam {
             last_node_local: Rigid2::identity(),
             logged_stamps: HashMap::new(),
             odometry_messages: 0,
+            scan_odometry_poses: 0,
             tf_odometry: config.input.tf_odometry.then(|| {
                 TfOdometry::new(&config.input.odom_frame, config.input.base_frame.as_deref())
             }),
@@ -237,6 +277,7 @@ impl Slam {
             }
             MessageData::Scan(scan) => {
                 if let Some(p) = scan.odom_pose {
+                    self.scan_odometry_poses += 1;
                     self.local.add_odometry_pose(msg.time_ns, p);
                 }
                 if let Some(logged) = msg.logged_time_ns {
@@ -409,6 +450,16 @@ impl Slam {
             graph: graph.to_g2o(),
             scan_latency: self.local.scan_latency(),
             logged_stamps: self.logged_stamps,
+            odometry: OdometryUsed {
+                topic_messages: self.odometry_messages,
+                scan_poses: self.scan_odometry_poses,
+                tf_transforms: self.tf_odometry.as_ref().map_or(0, |t| t.used),
+                tf_frames: self
+                    .tf_odometry
+                    .as_ref()
+                    .filter(|t| t.used > 0)
+                    .and_then(|t| Some(format!("{} → {}", t.odom_frame(), t.base_frame()?))),
+            },
         })
     }
 }

@@ -9,7 +9,9 @@ use mapwright_engine::eval::consistency::MapEntropy;
 use mapwright_engine::eval::walls::{WallConfig, WallHeading, WallWindow};
 use mapwright_engine::logs::LogReader;
 use mapwright_engine::slam::latency::LatencyEstimate;
-use mapwright_engine::slam::{self, Event, Mode, MotionModelKind, PointFilterKind, SlamConfig};
+use mapwright_engine::slam::{
+    self, Event, Mode, MotionModelKind, OdometryUsed, PointFilterKind, SlamConfig,
+};
 
 /// Arguments of `run`.
 #[derive(Debug, clap::Args)]
@@ -81,6 +83,8 @@ pub struct Summary {
     pub final_chi2: f64,
     /// What the UKF / AUKF motion model did, if one ran.
     pub fusion: Option<FusionSummary>,
+    /// Where the wheel odometry came from.
+    pub odometry: OdometryUsed,
     /// How late the scans were stamped, judged against the odometry (None
     /// without odometry or enough turning); with `local.estimate_scan_latency`
     /// the scans were matched at it once it had settled.
@@ -196,6 +200,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             WallConfig::default().band_deg
         );
     }
+    println!("odometry: {}", summary.odometry);
     if let Some(l) = summary.scan_latency {
         let applied = if config.local.estimate_scan_latency {
             "matched at it once settled (local.estimate_scan_latency)".to_string()
@@ -322,6 +327,7 @@ pub fn map_log(
             mean_nis: fusion.mean_nis / fusion.updates as f64,
             ..fusion
         }),
+        odometry: result.odometry.clone(),
         scan_latency: result.scan_latency,
         map_entropy: None,
         wall_heading: None,
