@@ -56,6 +56,10 @@ impl Extrinsics {
     pub fn add(&mut self, transforms: &[Transform]) {
         for t in transforms {
             let (v, q) = (t.translation, t.rotation);
+            // A mounting off at infinity is none: the frame keeps its last.
+            if ![v.x, v.y, v.z].iter().all(|c| c.is_finite()) {
+                continue;
+            }
             let rotation = UnitQuaternion::from_quaternion(NaQuaternion::new(q.w, q.x, q.y, q.z));
             // A zero quaternion normalises to NaN: such a mounting is none.
             let rotation = if rotation.coords.iter().all(|c| c.is_finite()) {
