@@ -498,6 +498,11 @@ impl App {
                                  ground truth where walls meet at right angles",
                             );
                     }
+                    // Which odometry a run had matters most where it had
+                    // none, or an unusual one: said for every finished run.
+                    if let Some(o) = s.summary.as_ref().and_then(|x| x.odometry.as_ref()) {
+                        ui.weak(o.label());
+                    }
                     if s.stale_snapshot {
                         ui.colored_label(
                             Color32::DARK_RED,
@@ -725,6 +730,7 @@ mod tests {
         let full = SessionRow {
             summary: Some(Summary {
                 wall_windows: vec![window],
+                ..Default::default()
             }),
             ..row("finished")
         };

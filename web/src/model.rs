@@ -105,6 +105,49 @@ pub struct Summary {
     /// a run stored by an older server has none.
     #[serde(default)]
     pub wall_windows: Vec<WallWindow>,
+    /// Where the run's wheel odometry came from (none from an older
+    /// server).
+    #[serde(default)]
+    pub odometry: Option<OdometryUsed>,
+}
+
+/// A finished run's wheel odometry, by source (`summary.json`'s).
+#[derive(Debug, Clone, Default, PartialEq, serde::Deserialize)]
+pub struct OdometryUsed {
+    /// Odometry-topic messages.
+    #[serde(default)]
+    pub topic_messages: u64,
+    /// Poses on scan lines (CARMEN).
+    #[serde(default)]
+    pub scan_poses: u64,
+    /// `/tf` transforms.
+    #[serde(default)]
+    pub tf_transforms: u64,
+    /// Their frames, `odom → base_footprint`.
+    #[serde(default)]
+    pub tf_frames: Option<String>,
+}
+
+impl OdometryUsed {
+    /// One line for the session list: where the odometry came from.
+    pub fn label(&self) -> String {
+        let mut parts = Vec::new();
+        if self.topic_messages > 0 {
+            parts.push(format!("{} messages", self.topic_messages));
+        }
+        if self.scan_poses > 0 {
+            parts.push(format!("{} on scan lines", self.scan_poses));
+        }
+        if self.tf_transforms > 0 {
+            let frames = self.tf_frames.as_deref().unwrap_or("odom");
+            parts.push(format!("{} from /tf ({frames})", self.tf_transforms));
+        }
+        if parts.is_empty() {
+            "no odometry: scan matching alone".into()
+        } else {
+            format!("odometry: {}", parts.join(", "))
+        }
+    }
 }
 
 /// One 20 s window of a finished run's wall heading.
@@ -573,6 +616,33 @@ mod tests {
         assert_eq!(stale, [false, false, true]);
         let warned: Vec<usize> = list.sessions.iter().map(|s| s.warnings.len()).collect();
         assert_eq!(warned, [0, 0, 1]);
+    }
+
+    #[test]
+    fn a_runs_odometry_reads_as_its_source() {
+        let label = |json: &str| {
+            let summary: Summary = serde_json::from_str(json).unwrap();
+            summary.odometry.map(|o| o.label())
+        };
+        assert_eq!(label("{}"), None, "an older server's summary");
+        assert_eq!(
+            label(
+                r#"{"odometry":{"topic_messages":0,"scan_poses":0,"tf_transforms":1853,"tf_frames":"odom → base_footprint"}}"#
+            ),
+            Some("odometry: 1853 from /tf (odom → base_footprint)".into())
+        );
+        assert_eq!(
+            label(
+                r#"{"odometry":{"topic_messages":1853,"scan_poses":1852,"tf_transforms":0,"tf_frames":null}}"#
+            ),
+            Some("odometry: 1853 messages, 1852 on scan lines".into())
+        );
+        assert_eq!(
+            label(
+                r#"{"odometry":{"topic_messages":0,"scan_poses":0,"tf_transforms":0,"tf_frames":null}}"#
+            ),
+            Some("no odometry: scan matching alone".into())
+        );
     }
 
     #[test]
