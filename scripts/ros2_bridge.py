@@ -149,9 +149,10 @@ def main(argv=None):
         for topic, types in graph:
             if topic in subscriptions:
                 continue
-            if topic == "/tf_static" and TF_MESSAGE in types:
+            # A namespaced robot's too (/robot1/tf_static, /robot1/tf).
+            if topic.endswith("/tf_static") and TF_MESSAGE in types:
                 message_type, qos = TF_MESSAGE, latched
-            elif topic == "/tf" and TF_MESSAGE in types and not has_odometry:
+            elif topic.endswith("/tf") and TF_MESSAGE in types and not has_odometry:
                 message_type, qos = TF_MESSAGE, sensors
             elif (not args.topic or topic in args.topic) and (
                     found := [t for t in types if t in SENSOR_TYPES]):

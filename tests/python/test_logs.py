@@ -353,3 +353,38 @@ def test_a_laser_hung_upside_down_maps_as_one_upright(tf_odometry_sample, data, 
     apart = json.loads(mapwright("eval", tmp_path / "upside-down" / "scans.tum", "--reference",
                                  tmp_path / "tf" / "scans.tum", "--json").stdout)
     assert apart["matched"] == 1852 and apart["ate_rmse_m"] < 0.15, apart
+
+
+def test_a_namespaced_robots_transforms_read_as_the_plain_ones(tf_odometry_sample, mapwright, tmp_path):
+    """The TF-odometry bag with its laser mounted 0.2 m behind the centre, written twice:
+    as it is, and with every topic under /robot1 (/robot1/tf_static,
+    /robot1/tf, /robot1/scan). The namespaced static transforms are still
+    the laser's mounting (read as dynamic ones, the laser had sat at the
+    robot's centre), so the maps are the same, byte for byte."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    _, plain, _ = tf_odometry_sample
+    logs = {"": tmp_path / "plain.mcap", "/robot1": tmp_path / "robot1.mcap"}
+    for prefix, path in logs.items():
+        with open(plain, "rb") as src, open(path, "wb") as out:
+            writer = Ros2Writer(out)
+            schemas = {}
+            for schema, channel, message, decoded in make_reader(
+                    src, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+                if schema.name not in schemas:
+                    schemas[schema.name] = writer.register_msgdef(schema.name, schema.data.decode())
+                if channel.topic == "/tf_static":
+                    for t in decoded.transforms:
+                        if t.child_frame_id == "laser":
+                            # base_link is turned +90°: 0.2 m behind the robot's centre.
+                            t.transform.translation.y += 0.2
+                t = message.log_time
+                writer.write_message(prefix + channel.topic, schemas[schema.name], decoded, t, t)
+            writer.finish()
+    for path in logs.values():
+        mapwright("run", path, "--out", tmp_path / path.stem)
+    runs = [(tmp_path / p.stem / "trajectory.tum").read_bytes() for p in logs.values()]
+    assert runs[0] == runs[1]
+    used = json.loads((tmp_path / "robot1" / "summary.json").read_text())["odometry"]
+    assert used["tf_frames"] == "odom → base_footprint", used

@@ -64,7 +64,7 @@ pub fn decode<W: WireRead>(
             (
                 t,
                 MessageData::Transforms {
-                    is_static: topic == "/tf_static",
+                    is_static: is_static_tf_topic(topic),
                     transforms,
                 },
             )
@@ -75,6 +75,18 @@ pub fn decode<W: WireRead>(
         }
         StreamKind::Other => (0, MessageData::Other(size)),
     })
+}
+
+/// Whether a transforms topic carries static ones: `/tf_static`, or a
+/// namespaced robot's (`/robot1/tf_static`).
+///
+/// ```
+/// use mapwright_engine::logs::ros_msgs::is_static_tf_topic;
+/// assert!(is_static_tf_topic("/tf_static") && is_static_tf_topic("/robot1/tf_static"));
+/// assert!(!is_static_tf_topic("/tf") && !is_static_tf_topic("/my_tf_static"));
+/// ```
+pub fn is_static_tf_topic(topic: &str) -> bool {
+    topic.ends_with("/tf_static")
 }
 
 /// Decodes a ROS 2 message (CDR, with its encapsulation header) of `kind`
