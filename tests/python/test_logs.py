@@ -293,6 +293,9 @@ def test_odometry_from_tf_maps_as_the_odometry_topic(tf_odometry_sample, mapwrig
     with_odom, tf_only, _ = tf_odometry_sample
     streams = info(tf_only)["by_topic"]
     assert sorted(streams) == ["/scan", "/tf", "/tf_static"], sorted(streams)
+    # `info` lists the frames each transforms stream links, as written.
+    assert streams["/tf"]["frames"] == ["base_link → left_wheel", "odom → base_footprint"]
+    assert streams["/tf_static"]["frames"] == ["base_footprint → base_link", "base_link → laser"]
 
     def trajectory(log, *config):
         run = tmp_path / f"run-{log.stem}-{len(config)}"

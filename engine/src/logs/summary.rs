@@ -1,6 +1,13 @@
-//! What `mapwright info` reports: per-stream counts, rates and time span.
+//! What `mapwright info` reports: per-stream counts, rates and time span,
+//! and the frames a transforms stream links.
+
+use std::collections::BTreeSet;
 
 use super::{LogFormat, LogReader, MessageData, Result, StreamKind};
+
+/// The most frame pairs listed per transforms stream (a hostile log could
+/// name millions).
+const MAX_FRAME_PAIRS: usize = 32;
 
 /// One stream's figures.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -23,6 +30,10 @@ pub struct StreamSummary {
     pub beams: Option<(usize, usize)>,
     /// Scans that carry an odometry pose (CARMEN).
     pub with_odom_pose: u64,
+    /// For a transforms stream, the `parent → child` frames it links,
+    /// sorted (the first 32 seen): where odometry on `/tf`
+    /// and a sensor's mounting come from.
+    pub frames: Vec<String>,
 }
 
 /// A whole log's figures.
@@ -52,6 +63,7 @@ pub fn summarize(reader: &mut dyn LogReader) -> Result<LogSummary> {
         max_t: i64,
         beams: Option<(usize, usize)>,
         with_odom: u64,
+        frames: BTreeSet<String>,
     }
     let mut acc: Vec<Acc> = Vec::new();
     let mut messages = 0u64;
@@ -66,6 +78,7 @@ pub fn summarize(reader: &mut dyn LogReader) -> Result<LogSummary> {
                 max_t: i64::MIN,
                 beams: None,
                 with_odom: 0,
+                frames: BTreeSet::new(),
             });
         }
         let a = &mut acc[msg.stream];
@@ -80,6 +93,15 @@ pub fn summarize(reader: &mut dyn LogReader) -> Result<LogSummary> {
             let n = scan.ranges.len();
             a.beams = Some(a.beams.map_or((n, n), |(lo, hi)| (lo.min(n), hi.max(n))));
             a.with_odom += u64::from(scan.odom_pose.is_some());
+        }
+        if let MessageData::Transforms { transforms, .. } = &msg.data {
+            for t in transforms {
+                if a.frames.len() >= MAX_FRAME_PAIRS {
+                    break;
+                }
+                a.frames
+                    .insert(format!("{} → {}", t.frame_id, t.child_frame_id));
+            }
         }
     }
     let secs = |ns: i64| ns as f64 * 1e-9;
@@ -103,6 +125,7 @@ pub fn summarize(reader: &mut dyn LogReader) -> Result<LogSummary> {
                 },
                 beams: a.beams,
                 with_odom_pose: a.with_odom,
+                frames: a.frames.iter().cloned().collect(),
             }
         })
         .collect();

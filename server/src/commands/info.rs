@@ -60,6 +60,9 @@ fn table(s: &LogSummary) -> String {
                 "", st.with_odom_pose
             );
         }
+        for pair in &st.frames {
+            let _ = writeln!(out, "{:<34} {pair}", "");
+        }
     }
     out
 }
