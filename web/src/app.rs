@@ -398,6 +398,7 @@ impl App {
             self.show_diagnostics = open;
         }
         self.config_window(ui.ctx());
+        self.hand_options_to_page();
         self.ui_ms = 0.9 * self.ui_ms + 0.1 * (self.backend.now_s() - now) * 1e3;
         let json = self.state_json();
         self.backend.publish_state(json);

@@ -41,7 +41,6 @@ pub fn replay(
     let mut tf_odometry = options
         .tf_odometry
         .then(|| TfOdometry::new(&options.odom_frame, options.base_frame.as_deref()));
-    let mut odometry_messages = 0u64;
     let mut selection = Selection::new(reader, options);
     let mut fuser = Fuser::new(kind, config);
     let mut out = Replay::default();
@@ -54,7 +53,9 @@ pub fn replay(
                 out.imu_messages += 1;
             }
             MessageData::Odometry(odom) => {
-                odometry_messages += 1;
+                if let Some(tf) = &mut tf_odometry {
+                    tf.odometry_topic_spoke();
+                }
                 if let Some(d) = fuser.add_odometry(t, odom) {
                     on_update(t, &d);
                 }
@@ -68,11 +69,11 @@ pub fn replay(
                 }
             }
             MessageData::NavSatFix(fix) => out.fixes.push((t, fix.clone())),
-            // Odometry from /tf while no odometry topic speaks, as in SLAM.
+            // Odometry from /tf where the log has no odometry topic, as in SLAM.
             MessageData::Transforms {
                 is_static: false,
                 transforms,
-            } if odometry_messages == 0 => {
+            } => {
                 for (t, p) in tf_odometry
                     .iter_mut()
                     .flat_map(|tf| tf.poses(transforms, t))

@@ -1,7 +1,8 @@
 //! Wheel odometry read off `/tf`: the `odom` → robot transforms a ROS
 //! robot broadcasts, for logs that recorded no odometry topic (what
-//! slam_toolbox maps from). The robot's frame is the one named, or the
-//! first child of the odometry frame seen.
+//! slam_toolbox maps from): used until an odometry topic speaks, never
+//! beside one. The robot's frame is the one named, or the first child of
+//! the odometry frame seen.
 
 use super::{Pose2, Transform};
 
@@ -10,6 +11,8 @@ use super::{Pose2, Transform};
 pub struct TfOdometry {
     odom_frame: String,
     base_frame: Option<String>,
+    /// An odometry topic has spoken: it is the odometry from then on.
+    topic_spoke: bool,
     /// Poses taken so far.
     pub used: u64,
 }
@@ -21,8 +24,15 @@ impl TfOdometry {
         Self {
             odom_frame: odom_frame.into(),
             base_frame: base_frame.map(str::to_string),
+            topic_spoke: false,
             used: 0,
         }
+    }
+
+    /// An odometry-topic message arrived: `/tf` is no longer read for
+    /// odometry.
+    pub fn odometry_topic_spoke(&mut self) {
+        self.topic_spoke = true;
     }
 
     /// The odometry frame.
@@ -36,9 +46,13 @@ impl TfOdometry {
     }
 
     /// The odometry poses among a `/tf` message's transforms, with their
-    /// stamps (`message_ns` for a transform stamped 0).
+    /// stamps (`message_ns` for a transform stamped 0); none once an
+    /// odometry topic has spoken.
     pub fn poses(&mut self, transforms: &[Transform], message_ns: i64) -> Vec<(i64, Pose2)> {
         let mut out = Vec::new();
+        if self.topic_spoke {
+            return out;
+        }
         for t in transforms {
             if t.frame_id != self.odom_frame {
                 continue;
@@ -110,5 +124,8 @@ mod tests {
         let mut named = TfOdometry::new("odom", Some("other"));
         let poses = named.poses(&first, 42);
         assert_eq!(poses.iter().map(|p| p.0).collect::<Vec<_>>(), [7]);
+        // Beside an odometry topic, /tf is not odometry.
+        named.odometry_topic_spoke();
+        assert_eq!(named.poses(&first, 43), []);
     }
 }

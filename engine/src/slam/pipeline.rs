@@ -182,8 +182,8 @@ pub struct Slam {
     odometry_messages: u64,
     /// Odometry poses carried by scans (CARMEN).
     scan_odometry_poses: u64,
-    /// Odometry from `/tf` (`input.tf_odometry`), used while there is no
-    /// odometry topic.
+    /// Odometry from `/tf` (`input.tf_odometry`), used until an odometry
+    /// topic speaks.
     tf_odometry: Option<TfOdometry>,
 }
 
@@ -259,11 +259,10 @@ impl Slam {
                 is_static: true,
                 transforms,
             } => self.extrinsics.add(transforms),
-            // Until an odometry topic speaks, `/tf` may carry the odometry.
             MessageData::Transforms {
                 is_static: false,
                 transforms,
-            } if self.odometry_messages == 0 => {
+            } => {
                 if let Some(tf) = &mut self.tf_odometry {
                     for (time_ns, pose) in tf.poses(transforms, msg.time_ns) {
                         self.local.add_odometry_pose(time_ns, pose);
@@ -273,6 +272,9 @@ impl Slam {
             MessageData::Imu(imu) => self.local.motion().add_imu(msg.time_ns, imu),
             MessageData::Odometry(odom) => {
                 self.odometry_messages += 1;
+                if let Some(tf) = &mut self.tf_odometry {
+                    tf.odometry_topic_spoke();
+                }
                 self.local.add_odometry(msg.time_ns, odom);
             }
             MessageData::Scan(scan) => {
@@ -327,7 +329,7 @@ impl Slam {
                     }
                 }
             }
-            MessageData::Transforms { .. } | MessageData::NavSatFix(_) | MessageData::Other(_) => {}
+            MessageData::NavSatFix(_) | MessageData::Other(_) => {}
         }
         for (time_ns, update) in self.local.motion().take_diagnostics() {
             sink.event(&Event::FilterUpdate { time_ns, update });

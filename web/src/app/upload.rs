@@ -80,7 +80,6 @@ impl App {
             .toggle_value(&mut o.show_config, label)
             .on_hover_text("The config of the sessions uploads create");
         self.rects.config_button = rect4(config.rect);
-        self.hand_options_to_page();
         let upload = ui.button("Upload log…");
         self.rects.upload = rect4(upload.rect);
         if upload.clicked() {
@@ -144,10 +143,11 @@ impl App {
                 }
             });
         self.upload.show_config = open;
-        self.hand_options_to_page();
     }
 
-    fn hand_options_to_page(&mut self) {
+    /// Hands the page the options if they changed this frame (after the
+    /// top bar and the config window).
+    pub(super) fn hand_options_to_page(&mut self) {
         let o = &mut self.upload;
         if o.changed() {
             self.backend.set_upload_options(&o.mode, &o.config);
